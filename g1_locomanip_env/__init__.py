@@ -1,0 +1,26 @@
+"""Gymnasium environment of the Unitree G1 23-DOF doing loco-manipulation in MuJoCo.
+
+Importing the package registers ``G1LocoManip-v0``. Off-screen rendering needs an OpenGL backend chosen before
+MuJoCo is imported: with no display, ``MUJOCO_GL`` defaults to ``egl`` here (set it yourself to override).
+"""
+
+import os
+
+if "MUJOCO_GL" not in os.environ and not os.environ.get("DISPLAY"):
+    os.environ["MUJOCO_GL"] = "egl"
+
+import gymnasium  # noqa: E402
+
+from g1_locomanip_env.config import SceneConfig, SimConfig, StandPose, TableConfig  # noqa: E402
+from g1_locomanip_env.env import ACTION_MODES, G1LocoManipEnv  # noqa: E402
+
+__all__ = ["ACTION_MODES", "ENV_ID", "G1LocoManipEnv", "SceneConfig", "SimConfig", "StandPose", "TableConfig"]
+
+ENV_ID = "G1LocoManip-v0"
+#: 60 s of simulated time at the default 50 Hz policy rate.
+MAX_EPISODE_STEPS = 3000
+
+if ENV_ID not in gymnasium.registry:
+    gymnasium.register(
+        id=ENV_ID, entry_point="g1_locomanip_env.env:G1LocoManipEnv", max_episode_steps=MAX_EPISODE_STEPS
+    )

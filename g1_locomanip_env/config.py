@@ -1,0 +1,131 @@
+"""Frozen, validated configuration of the simulated scene and robot. Variants via ``dataclasses.replace``.
+
+World frame: x forward from the robot's start, y to its left, z up; the robot starts at the origin facing +x.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from controllers.robot_description import ACTUATED_JOINTS
+
+__all__ = ["SceneConfig", "SimConfig", "StandPose", "TableConfig"]
+
+
+def _check_positive(name: str, *values: float) -> None:
+    for value in values:
+        if not (math.isfinite(value) and value > 0):
+            raise ValueError(f"{name} must be finite and > 0, got {value}")
+
+
+@dataclass(frozen=True, kw_only=True)
+class TableConfig:
+    """A table: a box whose top surface is at ``height_m``; ``near_edge_x_m`` is its edge nearest the robot."""
+
+    near_edge_x_m: float
+    center_y_m: float
+    depth_m: float  # along x
+    width_m: float  # along y
+    height_m: float
+    top_thickness_m: float = 0.04
+
+    def __post_init__(self) -> None:
+        _check_positive(
+            "TableConfig.depth_m/width_m/height_m/top_thickness_m",
+            self.depth_m,
+            self.width_m,
+            self.height_m,
+            self.top_thickness_m,
+        )
+        if self.top_thickness_m >= self.height_m:
+            raise ValueError(
+                f"TableConfig.top_thickness_m ({self.top_thickness_m}) must be < height_m ({self.height_m})"
+            )
+
+    @property
+    def center_x_m(self) -> float:
+        return self.near_edge_x_m + 0.5 * self.depth_m
+
+
+@dataclass(frozen=True, kw_only=True)
+class SceneConfig:
+    """Tables, object and placement target. Defaults are the nominal scene (seed 0)."""
+
+    pick_table: TableConfig = TableConfig(near_edge_x_m=1.0, center_y_m=0.15, depth_m=0.5, width_m=0.6, height_m=0.72)
+    place_table: TableConfig = TableConfig(near_edge_x_m=1.0, center_y_m=-0.6, depth_m=0.5, width_m=0.5, height_m=0.68)
+    #: Object (box) centre on the pick table, xy in the world.
+    object_xy_m: tuple[float, float] = (1.08, 0.15)
+    object_half_size_m: tuple[float, float, float] = (0.03, 0.04, 0.06)
+    object_mass_kg: float = 0.5
+    #: Where the object should be placed on the place table, xy in the world.
+    place_target_xy_m: tuple[float, float] = (1.08, -0.45)
+    #: Sliding friction coefficients (MuJoCo takes the larger of the two geoms in contact).
+    floor_friction: float = 1.0
+    table_friction: float = 0.8
+    object_friction: float = 0.8
+
+    def __post_init__(self) -> None:
+        _check_positive("SceneConfig.object_half_size_m", *self.object_half_size_m)
+        _check_positive("SceneConfig.object_mass_kg", self.object_mass_kg)
+        _check_positive("SceneConfig friction", self.floor_friction, self.table_friction, self.object_friction)
+        for name, table, xy in (
+            ("object_xy_m", self.pick_table, self.object_xy_m),
+            ("place_target_xy_m", self.place_table, self.place_target_xy_m),
+        ):
+            inside_x = abs(xy[0] - table.center_x_m) <= 0.5 * table.depth_m
+            inside_y = abs(xy[1] - table.center_y_m) <= 0.5 * table.width_m
+            if not (inside_x and inside_y):
+                raise ValueError(f"SceneConfig.{name} = {xy} is not on its table")
+
+
+@dataclass(frozen=True, kw_only=True)
+class StandPose:
+    """Joint angles (rad) of the ``stand`` keyframe; unlisted joints are 0. The base height is computed so the
+    feet rest on the floor. Hip pitch + knee + ankle pitch sum to zero so the soles are level."""
+
+    joints: dict[str, float] = field(
+        default_factory=lambda: {
+            "left_hip_pitch_joint": -0.20,
+            "left_knee_joint": 0.42,
+            "left_ankle_pitch_joint": -0.22,
+            "right_hip_pitch_joint": -0.20,
+            "right_knee_joint": 0.42,
+            "right_ankle_pitch_joint": -0.22,
+            "left_shoulder_pitch_joint": 0.20,
+            "left_shoulder_roll_joint": 0.20,
+            "left_elbow_joint": 0.90,
+            "right_shoulder_pitch_joint": 0.20,
+            "right_shoulder_roll_joint": -0.20,
+            "right_elbow_joint": 0.90,
+        }
+    )
+
+    def __post_init__(self) -> None:
+        unknown = set(self.joints) - set(ACTUATED_JOINTS)
+        if unknown:
+            raise ValueError(f"StandPose.joints: unknown joints {sorted(unknown)}; valid: {list(ACTUATED_JOINTS)}")
+
+
+@dataclass(frozen=True, kw_only=True)
+class SimConfig:
+    """MuJoCo settings for the robot.
+
+    ``timestep_s`` is 2 ms: one physics step per whole-body-control tick (the QP's dynamics and MuJoCo's then
+    describe the same interval; ``implicitfast`` keeps the stiff foot contacts stable at this step).
+    ``armature`` (kg m^2) is mirrored into the Pinocchio model so both mass matrices stay equal.
+    """
+
+    timestep_s: float = 0.002
+    integrator: str = "implicitfast"
+    armature: dict[str, float] = field(default_factory=dict)
+    stand_pose: StandPose = field(default_factory=StandPose)
+
+    def __post_init__(self) -> None:
+        _check_positive("SimConfig.timestep_s", self.timestep_s)
+        allowed = ("euler", "implicit", "implicitfast", "rk4")
+        if self.integrator not in allowed:
+            raise ValueError(f"SimConfig.integrator must be one of {allowed}, got {self.integrator!r}")
+        unknown = set(self.armature) - set(ACTUATED_JOINTS)
+        if unknown:
+            raise ValueError(f"SimConfig.armature: unknown joints {sorted(unknown)}; valid: {list(ACTUATED_JOINTS)}")

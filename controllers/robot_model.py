@@ -114,8 +114,23 @@ class G1WholeBodyModel:
         self._q[:] = q
         self._v[:] = v
 
+    @property
+    def q(self) -> NDArray[np.float64]:
+        """Configuration of the last :meth:`update` (read-only view; pass it back to skip the state check)."""
+        view = self._q.view()
+        view.flags.writeable = False
+        return view
+
+    @property
+    def v(self) -> NDArray[np.float64]:
+        """Velocity of the last :meth:`update` (read-only view)."""
+        view = self._v.view()
+        view.flags.writeable = False
+        return view
+
     def _ensure(self, q: NDArray[np.float64], v: NDArray[np.float64] | None = None) -> None:
-        if np.array_equal(q, self._q) and (v is None or np.array_equal(v, self._v)):
+        same_q = (q.base is self._q) or np.array_equal(q, self._q)
+        if same_q and (v is None or (v.base is self._v) or np.array_equal(v, self._v)):
             return
         self.update(q, self._a0 if v is None else v)
 

@@ -174,7 +174,7 @@ class G1LocoManipEnv(gym.Env):
         self._simulate(tau)
         obs = self._observe()
         terms = self._reward_terms(action)
-        terminated = self._fallen()
+        terminated = self.fallen()
         info = self._info() | {f"reward_{name}": value for name, value in terms.items()}
         return obs, float(sum(terms.values())), terminated, False, info
 
@@ -211,6 +211,10 @@ class G1LocoManipEnv(gym.Env):
             self.model.eq_data[weld, 3:6] = T_hand_obj.translation
             self.model.eq_data[weld, 6:10] = [xyzw[3], *xyzw[:3]]
         self.data.eq_active[weld] = bool(active)
+
+    def step_physics(self, n: int = 1) -> None:
+        """Advance MuJoCo by ``n`` timesteps with the current ``ctrl`` (for controllers that run per timestep)."""
+        mujoco.mj_step(self.model, self.data, nstep=n)
 
     @property
     def grasp_active(self) -> bool:
@@ -257,15 +261,16 @@ class G1LocoManipEnv(gym.Env):
 
     def _reward_terms(self, action: NDArray[np.float64]) -> dict[str, float]:
         return {
-            "alive": 0.0 if self._fallen() else 1.0,
+            "alive": 0.0 if self.fallen() else 1.0,
             "effort": -self.effort_weight * float(np.mean(action**2)),
         }
 
-    def _fallen(self) -> bool:
+    def fallen(self) -> bool:
+        """The pelvis is below ``fall_height_m``."""
         return bool(self.data.xpos[self._pelvis, 2] < self.fall_height_m)
 
     def _info(self) -> dict[str, Any]:
-        return {"time_s": float(self.data.time), "grasp_active": self.grasp_active, "fallen": self._fallen()}
+        return {"time_s": float(self.data.time), "grasp_active": self.grasp_active, "fallen": self.fallen()}
 
 
 def _xyzquat(pos: NDArray[np.float64], quat_wxyz: NDArray[np.float64]) -> NDArray[np.float64]:

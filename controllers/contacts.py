@@ -1,0 +1,77 @@
+"""Foot contacts: four sole points per foot, each with a 3D force in world axes and a linearised friction cone.
+
+Ground is flat and horizontal (normal = world z). For a point force ``f = (fx, fy, fz)`` the friction pyramid
+with ``n`` faces is the inner approximation of the Coulomb cone ``|f_t| <= mu fz``:
+
+    (cos(theta_k) fx + sin(theta_k) fy) - mu cos(pi / n) fz <= 0,    theta_k = 2 pi k / n,
+
+so any force inside the pyramid is inside the true cone. Normal forces are bounded ``fz_min <= fz <= fz_max`` on
+active points and ``0 <= fz <= 0`` on inactive ones; with fz = 0 the pyramid forces fx = fy = 0 as well, so a
+contact switch changes bounds only, never the QP's dimensions.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from controllers.robot_description import FEET, contact_frame_names
+from controllers.robot_model import G1WholeBodyModel
+
+__all__ = ["ContactConfig", "FootContacts"]
+
+
+@dataclass(frozen=True, kw_only=True)
+class ContactConfig:
+    """Friction coefficient the QP assumes (keep it below the simulated one), pyramid faces, normal-force bounds."""
+
+    mu: float = 0.7
+    n_faces: int = 4
+    fz_min_n: float = 1.0
+    fz_max_n: float = 600.0
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.mu) and self.mu > 0):
+            raise ValueError(f"ContactConfig.mu must be finite and > 0, got {self.mu}")
+        if not (isinstance(self.n_faces, int) and self.n_faces >= 4):
+            raise ValueError(f"ContactConfig.n_faces must be an int >= 4, got {self.n_faces}")
+        if not (0 <= self.fz_min_n < self.fz_max_n and math.isfinite(self.fz_max_n)):
+            raise ValueError(f"ContactConfig needs 0 <= fz_min_n < fz_max_n < inf, got {self.fz_min_n}, {self.fz_max_n}")
+
+
+class FootContacts:
+    """The eight sole points of the G1 (four per foot, in ``FEET`` order) and their friction pyramids."""
+
+    def __init__(self, config: ContactConfig | None = None) -> None:
+        self.config = config or ContactConfig()
+        self.frames: tuple[str, ...] = tuple(name for foot in FEET for name in contact_frame_names(foot))
+        self.n_points = len(self.frames)
+        self.points_per_foot = self.n_points // len(FEET)
+        n = self.config.n_faces
+        theta = 2.0 * np.pi * np.arange(n) / n
+        #: (n_faces, 3) rows of one point's pyramid: F f <= 0.
+        self.pyramid = np.column_stack([np.cos(theta), np.sin(theta), np.full(n, -self.config.mu * np.cos(np.pi / n))])
+
+    def point_mask(self, feet_in_contact: tuple[bool, bool]) -> NDArray[np.bool_]:
+        """Which of the eight points are active, from ``(left, right)`` stance flags."""
+        return np.repeat(np.asarray(feet_in_contact, dtype=bool), self.points_per_foot)
+
+    def jacobian(self, robot: G1WholeBodyModel, out: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Stacked point Jacobians (3 n_points, nv): linear rows in world axes, written into ``out``."""
+        q = robot.q
+        for i, frame in enumerate(self.frames):
+            out[3 * i : 3 * i + 3] = robot.jacobian_frame(q, frame)[:3]
+        return out
+
+    def friction_violation(self, forces: NDArray[np.float64], mask: NDArray[np.bool_]) -> float:
+        """Largest violation (N) of the true Coulomb cone |f_t| <= mu fz and of fz >= 0 over active points, and
+        largest force (N) on an inactive point; 0 when every force is admissible."""
+        f = np.asarray(forces).reshape(self.n_points, 3)
+        tangential = np.hypot(f[:, 0], f[:, 1])
+        cone = np.maximum(tangential - self.config.mu * f[:, 2], -f[:, 2])
+        active = np.max(cone[mask], initial=0.0)
+        inactive = np.max(np.abs(f[~mask]), initial=0.0)
+        return float(max(active, inactive, 0.0))

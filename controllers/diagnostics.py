@@ -1,0 +1,64 @@
+"""Per-episode statistics of the whole-body QP: timings, failures, residuals, constraint violations."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from controllers.qp import WbcSolution
+
+__all__ = ["QPStats"]
+
+
+class QPStats:
+    """Accumulates :class:`~controllers.qp.WbcSolution` s and tick times; :meth:`summary` gives the JSON keys.
+
+    ``failures`` counts ticks whose warm-started solve was not acceptable (each then went to a fallback);
+    ``cold_resolves`` and ``held_torque_ticks`` say which fallback answered.
+    """
+
+    def __init__(self) -> None:
+        self.solve_ms: list[float] = []
+        self.tick_ms: list[float] = []
+        self.iterations_max = 0
+        self.failures = 0
+        self.cold_resolves = 0
+        self.held_torque_ticks = 0
+        self.eom_residual_max = 0.0
+        self.friction_violation_max_n = 0.0
+        self.torque_limit_violation_max_nm = 0.0
+
+    def record(self, sol: WbcSolution, tick_ms: float) -> None:
+        self.solve_ms.append(sol.solve_time_ms)
+        self.tick_ms.append(tick_ms)
+        self.iterations_max = max(self.iterations_max, sol.iterations)
+        if sol.failed:
+            self.failures += 1
+            self.cold_resolves += sol.fallback == "cold_resolve"
+            self.held_torque_ticks += sol.fallback == "hold_last_tau"
+        if not math.isnan(sol.eom_residual):
+            self.eom_residual_max = max(self.eom_residual_max, sol.eom_residual)
+        self.friction_violation_max_n = max(self.friction_violation_max_n, sol.friction_violation_n)
+        self.torque_limit_violation_max_nm = max(self.torque_limit_violation_max_nm, sol.torque_violation_nm)
+
+    @property
+    def ticks(self) -> int:
+        return len(self.solve_ms)
+
+    def summary(self) -> dict:
+        """The ``qp`` block of the scenario JSON (times in ms)."""
+        solve = np.asarray(self.solve_ms) if self.solve_ms else np.zeros(1)
+        tick = np.asarray(self.tick_ms) if self.tick_ms else np.zeros(1)
+        return {
+            "solve_ms_median": float(np.median(solve)),
+            "solve_ms_p99": float(np.percentile(solve, 99)),
+            "solve_ms_max": float(solve.max()),
+            "tick_ms_median": float(np.median(tick)),
+            "tick_ms_p99": float(np.percentile(tick, 99)),
+            "failures": self.failures,
+            "iterations_max": self.iterations_max,
+            "cold_resolves": self.cold_resolves,
+            "held_torque_ticks": self.held_torque_ticks,
+            "ticks": self.ticks,
+        }

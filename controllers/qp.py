@@ -1,0 +1,226 @@
+"""The weighted whole-body QP: build it, solve it, check it, fall back if it failed.
+
+Decision vector ``x = [qdd (nv); tau (na); f (3 nc)]`` with point-contact forces in world axes.
+
+    min  sum_i || W_i^(1/2) (J_i qdd - rhs_i) ||^2 + eps_qdd |qdd|^2 + eps_tau |tau|^2 + eps_f |f|^2
+    s.t. M qdd - S^T tau - Jc^T f = -h                             (equation of motion, nv rows)
+         F f_k <= 0                                                (friction pyramid per point, n_faces rows)
+         fz_min m_k <= fz_k <= fz_max m_k                          (m_k = 1 active, 0 inactive point)
+         -tau_max <= tau <= tau_max                                (torque limits, na rows)
+         qdd_lo(q, v) <= qdd_joints <= qdd_hi(q, v)                (acceleration bounds + joint-limit avoidance)
+
+Every tick has the same dimensions (n = nv + na + 3 nc, nv equality rows, nc n_faces friction rows and a box on
+x for the other bounds), so the solver keeps its structure and warm starts survive contact switches.
+
+Failure handling (the ``fallback`` field of :class:`WbcSolution`):
+
+1. the warm-started solve is checked every tick: solver status, finite values, EoM residual, bounds, runaway
+   accelerations. If it fails, the same QP is solved again from a cold start (``"cold_resolve"``);
+2. if that fails too, the last good torque command is held (``"hold_last_tau"``; zero torque before any good
+   solve). The torques sent are always finite and inside the limits.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from controllers.contacts import FootContacts
+from controllers.robot_model import G1WholeBodyModel
+from controllers.solvers import SOLVERS, QPProblem, make_solver
+from controllers.tasks.base import TaskTerm
+
+__all__ = ["QPConfig", "WbcSolution", "WholeBodyQP"]
+
+_INF = 1e20  # proxsuite and OSQP treat |bound| >= 1e20 as infinite
+
+
+@dataclass(frozen=True, kw_only=True)
+class QPConfig:
+    """Regularisation, acceleration bounds, joint-limit avoidance, solver and acceptance tolerances."""
+
+    solver: str = "proxsuite"
+    reg_qdd: float = 1e-6
+    reg_tau: float = 1e-4
+    reg_f: float = 1e-4
+    qdd_max: float = 500.0  # rad/s^2, joint acceleration bound
+    limit_horizon_s: float = 0.05  # joint-limit avoidance: stay inside the limits over this horizon
+    limit_margin_rad: float = 0.01
+    eom_tol: float = 1e-6  # accept a solution only if the EoM residual (inf-norm, N or N m) is below this
+    bound_tol: float = 1e-6  # ... and every inequality is violated by less than this
+    qdd_runaway: float = 1e4  # ... and no acceleration exceeds this
+
+    def __post_init__(self) -> None:
+        if self.solver not in SOLVERS:
+            raise ValueError(f"QPConfig.solver must be one of {list(SOLVERS)}, got {self.solver!r}")
+        for name in ("reg_qdd", "reg_tau", "reg_f", "qdd_max", "limit_horizon_s", "eom_tol", "bound_tol",
+                     "qdd_runaway"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"QPConfig.{name} must be finite and > 0, got {value}")
+        if not (math.isfinite(self.limit_margin_rad) and self.limit_margin_rad >= 0):
+            raise ValueError(f"QPConfig.limit_margin_rad must be finite and >= 0, got {self.limit_margin_rad}")
+
+
+@dataclass(frozen=True, slots=True)
+class WbcSolution:
+    """One tick's result. ``tau`` is what goes to the simulator: finite and inside the limits, always."""
+
+    qdd: NDArray[np.float64]  # (nv,)
+    tau: NDArray[np.float64]  # (na,) N m
+    f_contacts: NDArray[np.float64]  # (nc, 3) N, world axes
+    solve_time_ms: float  # solver time of this tick, all attempts
+    iterations: int
+    status: str  # the accepted attempt's solver status, or the warm attempt's if none was accepted
+    eom_residual: float  # inf-norm of M qdd + h - S^T tau - Jc^T f of the accepted solution
+    friction_violation_n: float  # of the accepted forces against the true cone (0 if admissible)
+    torque_violation_nm: float  # of the accepted torques against the limits (before any clipping)
+    fallback: str | None  # None, "cold_resolve" or "hold_last_tau"
+    contact_mask: NDArray[np.bool_]  # (nc,)
+
+    @property
+    def failed(self) -> bool:
+        """The warm-started solve did not give an acceptable solution this tick."""
+        return self.fallback is not None
+
+
+class WholeBodyQP:
+    """Builds and solves the QP above for a robot and its foot contacts."""
+
+    def __init__(self, robot: G1WholeBodyModel, contacts: FootContacts, config: QPConfig | None = None,
+                 dt: float = 0.002) -> None:
+        self.robot, self.contacts = robot, contacts
+        self.config = config or QPConfig()
+        self.dt = dt
+        nv, na, nc = robot.nv, robot.na, contacts.n_points
+        nf = contacts.config.n_faces
+        self.nv, self.na, self.nc = nv, na, nc
+        self.n = nv + na + 3 * nc
+        self.n_eq = nv
+        self.n_in = nc * nf
+        self._tau = slice(nv, nv + na)
+        self._f = slice(nv + na, self.n)
+
+        # Constant parts, written once. General inequalities are the friction pyramids only; every other bound
+        # is a box on x (proxsuite's box-constraint mode), infinite where a variable is free.
+        self.H = np.zeros((self.n, self.n))
+        self.g = np.zeros(self.n)
+        self.A = np.zeros((self.n_eq, self.n))
+        self.A[:, self._tau] = -robot.S.T
+        self.b = np.zeros(self.n_eq)
+        self.C = np.zeros((self.n_in, self.n))
+        for k in range(nc):
+            self.C[k * nf : (k + 1) * nf, nv + na + 3 * k : nv + na + 3 * k + 3] = contacts.pyramid
+        self.l = np.full(self.n_in, -_INF)
+        self.u = np.zeros(self.n_in)
+        self.l_box = np.full(self.n, -_INF)
+        self.u_box = np.full(self.n, _INF)
+        self.l_box[self._tau], self.u_box[self._tau] = -robot.tau_max, robot.tau_max
+        self._qdd_joints = slice(6, nv)
+        self._fz = np.arange(nv + na + 2, self.n, 3)
+        self._diag_tau = (np.arange(nv, nv + na),) * 2
+        self._diag_f = (np.arange(nv + na, self.n),) * 2
+        self._diag_qdd = (np.arange(nv),) * 2
+        self._Jc = np.zeros((3 * nc, nv))
+
+        self.solver = make_solver(self.config.solver, self.n, self.n_eq, self.n_in)
+        self._last_tau = np.zeros(na)
+
+    # ------------------------------------------------------------------ build
+    def build(self, terms: list[TaskTerm], contact_mask: NDArray[np.bool_]) -> QPProblem:
+        """Stack task terms, dynamics and bounds at the robot's current state (after ``robot.update``)."""
+        robot, cfg, nv = self.robot, self.config, self.nv
+        q, v = robot.q, robot.v
+        J = np.vstack([t.J for t in terms])  # (k, nv)
+        w = np.concatenate([t.weights for t in terms])  # (k,)
+        rhs = np.concatenate([t.rhs for t in terms])  # (k,)
+        Jw = J.T * w  # (nv, k)
+        self.H[:nv, :nv] = Jw @ J
+        self.H[self._diag_qdd] += cfg.reg_qdd
+        self.H[self._diag_tau] = cfg.reg_tau
+        self.H[self._diag_f] = cfg.reg_f
+        self.g[:nv] = -Jw @ rhs
+
+        Jc = self.contacts.jacobian(robot, self._Jc)
+        self.A[:, :nv] = robot.data.M
+        self.A[:, self._f] = -Jc.T
+        self.b[:] = -robot.data.nle
+
+        mask = np.asarray(contact_mask, dtype=bool)
+        ccfg = self.contacts.config
+        self.l_box[self._fz] = ccfg.fz_min_n * mask
+        self.u_box[self._fz] = ccfg.fz_max_n * mask
+        lo, hi = self._joint_acceleration_bounds(q[7:], v[6:])
+        self.l_box[self._qdd_joints], self.u_box[self._qdd_joints] = lo, hi
+        return QPProblem(self.H, self.g, self.A, self.b, self.C, self.l, self.u, self.l_box, self.u_box)
+
+    def _joint_acceleration_bounds(self, qj: NDArray[np.float64], vj: NDArray[np.float64]):
+        """|qdd| <= qdd_max, and constant acceleration over the horizon T keeps q inside the (margined) limits:
+        q + v T + qdd T^2 / 2 in [q_lo, q_hi]."""
+        cfg, robot = self.config, self.robot
+        T = cfg.limit_horizon_s
+        hi = 2.0 * (robot.q_upper - cfg.limit_margin_rad - qj - vj * T) / T**2
+        lo = 2.0 * (robot.q_lower + cfg.limit_margin_rad - qj - vj * T) / T**2
+        hi = np.clip(hi, -cfg.qdd_max, cfg.qdd_max)
+        lo = np.clip(lo, -cfg.qdd_max, cfg.qdd_max)
+        # Beyond a limit already (or squeezed by velocity), keep the box non-empty: the pair is ordered.
+        return np.minimum(lo, hi), np.maximum(lo, hi)
+
+    # ------------------------------------------------------------------ solve
+    def solve(self, terms: list[TaskTerm], contact_mask: NDArray[np.bool_]) -> WbcSolution:
+        """Build, solve warm, check, and fall back (cold re-solve, then hold the last torques) if needed."""
+        mask = np.asarray(contact_mask, dtype=bool)
+        problem = self.build(terms, mask)
+        t0 = time.perf_counter()
+        raw = self.solver.solve(problem, warm=True)
+        solve_ms = (time.perf_counter() - t0) * 1e3
+        status, iterations = raw.status, raw.iterations
+        fallback = None
+        ok = raw.ok and self._acceptable(problem, raw.x)
+        if not ok:
+            fallback = "cold_resolve"
+            t0 = time.perf_counter()
+            raw = self.solver.solve(problem, warm=False)
+            solve_ms += (time.perf_counter() - t0) * 1e3
+            iterations += raw.iterations
+            ok = raw.ok and self._acceptable(problem, raw.x)
+            if ok:
+                status = raw.status
+        if ok:
+            x = raw.x
+            qdd, tau, f = x[: self.nv].copy(), x[self._tau].copy(), x[self._f].reshape(self.nc, 3).copy()
+            eom = float(np.abs(problem.A @ x - problem.b).max())
+            torque_violation = float(np.max(np.abs(tau) - self.robot.tau_max, initial=0.0))
+            friction = self.contacts.friction_violation(f, mask)
+            tau_cmd = np.clip(tau, -self.robot.tau_max, self.robot.tau_max)
+            self._last_tau = tau_cmd
+        else:
+            fallback = "hold_last_tau"
+            qdd, f = np.zeros(self.nv), np.zeros((self.nc, 3))
+            tau_cmd = self._last_tau.copy()
+            eom, torque_violation, friction = math.nan, 0.0, 0.0
+        return WbcSolution(qdd=qdd, tau=tau_cmd, f_contacts=f, solve_time_ms=solve_ms, iterations=iterations,
+                           status=status, eom_residual=eom, friction_violation_n=friction,
+                           torque_violation_nm=torque_violation, fallback=fallback, contact_mask=mask)
+
+    def _acceptable(self, problem: QPProblem, x: NDArray[np.float64]) -> bool:
+        cfg = self.config
+        if x is None or not np.all(np.isfinite(x)):
+            return False
+        if np.abs(x[: self.nv]).max() > cfg.qdd_runaway:
+            return False
+        if np.abs(problem.A @ x - problem.b).max() > cfg.eom_tol:
+            return False
+        Cx = problem.C @ x
+        tol = cfg.bound_tol
+        return bool(np.all(Cx <= problem.u + tol) and np.all(Cx >= problem.l - tol)
+                    and np.all(x <= problem.u_box + tol) and np.all(x >= problem.l_box - tol))
+
+    def reset(self) -> None:
+        """Forget the warm start and the last good torques (start of an episode)."""
+        self.solver.reset()
+        self._last_tau = np.zeros(self.na)

@@ -1,0 +1,152 @@
+"""QP backends behind one interface: proxsuite (dense, warm-started; the default) and OSQP (for comparison).
+
+Problem form: ``min 1/2 x^T H x + g^T x  s.t.  A x = b,  l <= C x <= u,  l_box <= x <= u_box``. Each backend keeps its problem
+structure across ticks (dimensions never change) and warm-starts from the previous solution; ``warm=False``
+discards that and solves from scratch.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = ["SOLVERS", "OsqpSolver", "ProxsuiteSolver", "QPProblem", "RawSolution", "make_solver"]
+
+
+@dataclass(frozen=True, slots=True)
+class QPProblem:
+    H: NDArray[np.float64]  # (n, n)
+    g: NDArray[np.float64]  # (n,)
+    A: NDArray[np.float64]  # (n_eq, n)
+    b: NDArray[np.float64]  # (n_eq,)
+    C: NDArray[np.float64]  # (n_in, n)
+    l: NDArray[np.float64]  # (n_in,)
+    u: NDArray[np.float64]  # (n_in,)
+    l_box: NDArray[np.float64]  # (n,)
+    u_box: NDArray[np.float64]  # (n,)
+
+
+@dataclass(frozen=True, slots=True)
+class RawSolution:
+    x: NDArray[np.float64] | None
+    ok: bool  # the backend reports an optimal solution
+    status: str
+    iterations: int
+
+
+class ProxsuiteSolver:
+    """proxsuite ProxQP, dense backend with box constraints: ``init`` once, then ``update`` + ``solve``
+    warm-started every tick."""
+
+    name = "proxsuite"
+
+    def __init__(self, n: int, n_eq: int, n_in: int, *, eps_abs: float = 1e-9, max_iter: int = 200) -> None:
+        import proxsuite
+
+        self._proxqp = proxsuite.proxqp
+        self.n, self.n_eq, self.n_in = n, n_eq, n_in
+        self.eps_abs, self.max_iter = eps_abs, max_iter
+        self._qp = None
+
+    def _new(self, p: QPProblem):
+        qp = self._proxqp.dense.QP(self.n, self.n_eq, self.n_in, True)
+        s = qp.settings
+        s.eps_abs, s.eps_rel, s.max_iter, s.verbose = self.eps_abs, 0.0, self.max_iter, False
+        s.initial_guess = self._proxqp.InitialGuess.EQUALITY_CONSTRAINED_INITIAL_GUESS
+        qp.init(p.H, p.g, p.A, p.b, p.C, p.l, p.u, p.l_box, p.u_box)
+        return qp
+
+    def solve(self, p: QPProblem, *, warm: bool = True) -> RawSolution:
+        if warm and self._qp is not None:
+            self._qp.update(p.H, p.g, p.A, p.b, p.C, p.l, p.u, p.l_box, p.u_box, update_preconditioner=False)
+        else:
+            self._qp = self._new(p)
+        self._qp.solve()
+        # NOTE: the default initial guess is EQUALITY_CONSTRAINED; warm starts must be asked for explicitly.
+        self._qp.settings.initial_guess = self._proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
+        info = self._qp.results.info
+        status = info.status
+        return RawSolution(x=np.array(self._qp.results.x), ok=status == self._proxqp.QPSolverOutput.PROXQP_SOLVED,
+                           status=status.name, iterations=int(info.iter))
+
+    def reset(self) -> None:
+        self._qp = None
+
+
+class OsqpSolver:
+    """OSQP (ADMM, sparse) with solution polishing; box bounds become identity rows. The sparsity pattern is fixed
+    at setup (dense H and A, C's own pattern, which never changes) so later ticks only ``update`` values and
+    warm-start."""
+
+    name = "osqp"
+
+    def __init__(self, n: int, n_eq: int, n_in: int, *, eps_abs: float = 1e-6, max_iter: int = 4000) -> None:
+        import osqp
+        import scipy.sparse as sp
+
+        self._osqp, self._sp = osqp, sp
+        self.n, self.n_eq, self.n_in = n, n_eq, n_in
+        self.eps_abs, self.max_iter = eps_abs, max_iter
+        self._solver = None
+
+    def _setup(self, p: QPProblem) -> None:
+        sp = self._sp
+        rows, cols = np.triu_indices(self.n)
+        self._P_idx = (rows, cols)
+        P = sp.csc_matrix((np.ones(len(rows)), (rows, cols)), shape=(self.n, self.n))
+        eq_r, eq_c = np.divmod(np.arange(self.n_eq * self.n), self.n)
+        in_r, in_c = np.nonzero(p.C)
+        box = np.arange(self.n)
+        rows = np.concatenate([eq_r, in_r + self.n_eq, box + self.n_eq + self.n_in])
+        cols = np.concatenate([eq_c, in_c, box])
+        K = sp.csc_matrix((np.ones(len(rows)), (rows, cols)), shape=(self.n_eq + self.n_in + self.n, self.n))
+        # Map each stored entry of the CSC patterns back to dense (row, col), in storage order.
+        self._P_order = _csc_entries(P)
+        self._K_order = _csc_entries(K)
+        self._solver = self._osqp.OSQP()
+        self._eye = np.eye(self.n)
+        self._solver.setup(P=self._csc(P, p.H, self._P_order), q=p.g, A=self._csc(K, self._stack(p), self._K_order),
+                           l=np.concatenate([p.b, p.l, p.l_box]), u=np.concatenate([p.b, p.u, p.u_box]),
+                           eps_abs=self.eps_abs,
+                           eps_rel=0.0, max_iter=self.max_iter, polishing=True, warm_starting=True, verbose=False)
+
+    def _stack(self, p: QPProblem) -> NDArray[np.float64]:
+        return np.vstack([p.A, p.C, self._eye])
+
+    @staticmethod
+    def _csc(pattern, dense, order):
+        m = pattern.copy()
+        m.data = dense[order].copy()
+        return m
+
+    def solve(self, p: QPProblem, *, warm: bool = True) -> RawSolution:
+        if self._solver is None or not warm:
+            self._setup(p)
+        else:
+            self._solver.update(Px=p.H[self._P_order], q=p.g, Ax=self._stack(p)[self._K_order],
+                                l=np.concatenate([p.b, p.l, p.l_box]), u=np.concatenate([p.b, p.u, p.u_box]))
+        res = self._solver.solve()
+        ok = res.info.status_val == self._osqp.constant("OSQP_SOLVED")
+        x = None if res.x is None else np.array(res.x)
+        return RawSolution(x=x, ok=ok, status=str(res.info.status), iterations=int(res.info.iter))
+
+    def reset(self) -> None:
+        self._solver = None
+
+
+def _csc_entries(m) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
+    cols = np.repeat(np.arange(m.shape[1]), np.diff(m.indptr))
+    return m.indices.copy(), cols
+
+
+SOLVERS = {"proxsuite": ProxsuiteSolver, "osqp": OsqpSolver}
+
+
+def make_solver(name: str, n: int, n_eq: int, n_in: int):
+    try:
+        cls = SOLVERS[name]
+    except KeyError:
+        raise ValueError(f"unknown QP solver {name!r}; valid: {list(SOLVERS)}") from None
+    return cls(n, n_eq, n_in)

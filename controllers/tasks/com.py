@@ -1,0 +1,35 @@
+"""Centre-of-mass task (3): e = c_ref - c, J = J_com (world axes)."""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from controllers.robot_model import G1WholeBodyModel
+from controllers.tasks.base import Task
+
+__all__ = ["CoMTask"]
+
+
+class CoMTask(Task):
+    """Track a CoM position (m, world) with velocity and acceleration feed-forward."""
+
+    def __init__(self, *, kp: ArrayLike = 100.0, kd: ArrayLike | None = None, weight: ArrayLike = 1000.0,
+                 name: str = "com") -> None:
+        super().__init__(name=name, dim=3, kp=kp, kd=kd, weight=weight)
+        self.position_ref = np.zeros(3)
+
+    def set_reference(self, position: ArrayLike, velocity: ArrayLike | None = None,
+                      acceleration: ArrayLike | None = None) -> None:
+        self.position_ref = self._vector("position", position, 3)
+        self._set_feedforward(velocity, acceleration)
+
+    def error_terms(self, robot: G1WholeBodyModel):
+        q, v = robot.q, robot.v
+        J = robot.jacobian_com(q)
+        e = self.position_ref - robot.com(q)
+        e_dot = self._ref_vel - J @ v
+        return e, e_dot, J, robot.com_drift(q, v)
+
+    def current(self, robot: G1WholeBodyModel) -> NDArray[np.float64]:
+        return robot.com(robot.q)

@@ -1,0 +1,47 @@
+"""SE(3) frame task (6) for feet and hands.
+
+Error, in world axes: ``e = [p_ref - p; log3(R_ref R^T)]``, the logarithm on R^3 x SO(3). Translation and
+rotation are decoupled (unlike the coupled ``log6`` of SE(3)), so per-axis weights mean what they say: a hand
+task with weights ``[w, w, w, 0, 0, 0]`` is a pure position task. For small errors the two logs agree.
+Jacobian and drift are Pinocchio's ``LOCAL_WORLD_ALIGNED`` ones, rows ``[linear; angular]``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+from numpy.typing import ArrayLike
+
+from controllers.robot_model import G1WholeBodyModel
+from controllers.tasks.base import Task
+
+__all__ = ["FrameTask"]
+
+
+class FrameTask(Task):
+    """Track the pose of frame ``frame`` (a ``pin.SE3`` reference) with twist/acceleration feed-forward."""
+
+    def __init__(self, frame: str, *, kp: ArrayLike = 100.0, kd: ArrayLike | None = None, weight: ArrayLike = 100.0,
+                 name: str | None = None) -> None:
+        super().__init__(name=name or frame, dim=6, kp=kp, kd=kd, weight=weight)
+        self.frame = frame
+        self.pose_ref = pin.SE3.Identity()
+
+    def set_reference(self, pose: pin.SE3, velocity: ArrayLike | None = None,
+                      acceleration: ArrayLike | None = None) -> None:
+        """Pose in the world; velocity ``[p_dot; omega]`` and acceleration in world axes (6,)."""
+        if not isinstance(pose, pin.SE3):
+            raise ValueError(f"{self.name}: reference pose must be a pinocchio.SE3, got {type(pose).__name__}")
+        if not (np.all(np.isfinite(pose.translation)) and np.all(np.isfinite(pose.rotation))):
+            raise ValueError(f"{self.name}: reference pose must be finite")
+        self.pose_ref = pin.SE3(pose)
+        self._set_feedforward(velocity, acceleration)
+
+    def error_terms(self, robot: G1WholeBodyModel):
+        q, v = robot.q, robot.v
+        T = robot.fk_frame(q, self.frame)
+        J = robot.jacobian_frame(q, self.frame)
+        e = np.concatenate([self.pose_ref.translation - T.translation,
+                            pin.log3(self.pose_ref.rotation @ T.rotation.T)])
+        e_dot = self._ref_vel - J @ v
+        return e, e_dot, J, robot.frame_drift(q, v, self.frame)

@@ -1,0 +1,38 @@
+"""Orientation task (3) of a frame, e.g. the pelvis or torso: e = log3(R_ref R^T) in world axes."""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+from numpy.typing import ArrayLike, NDArray
+
+from controllers.robot_model import G1WholeBodyModel
+from controllers.tasks.base import Task
+
+__all__ = ["OrientationTask"]
+
+
+class OrientationTask(Task):
+    """Track a world orientation (3x3 rotation) of ``frame`` with angular velocity/acceleration feed-forward."""
+
+    def __init__(self, frame: str, *, kp: ArrayLike = 100.0, kd: ArrayLike | None = None, weight: ArrayLike = 10.0,
+                 name: str | None = None) -> None:
+        super().__init__(name=name or f"{frame}_orientation", dim=3, kp=kp, kd=kd, weight=weight)
+        self.frame = frame
+        self.rotation_ref = np.eye(3)
+
+    def set_reference(self, rotation: NDArray[np.float64], angular_velocity: ArrayLike | None = None,
+                      angular_acceleration: ArrayLike | None = None) -> None:
+        R = np.array(rotation, dtype=float)
+        if R.shape != (3, 3) or not np.all(np.isfinite(R)) or not np.allclose(R.T @ R, np.eye(3), atol=1e-6):
+            raise ValueError(f"{self.name}: reference must be a 3x3 rotation matrix")
+        self.rotation_ref = R
+        self._set_feedforward(angular_velocity, angular_acceleration)
+
+    def error_terms(self, robot: G1WholeBodyModel):
+        q, v = robot.q, robot.v
+        R = robot.fk_frame(q, self.frame).rotation
+        J = robot.jacobian_frame(q, self.frame)[3:]
+        e = pin.log3(self.rotation_ref @ R.T)
+        e_dot = self._ref_vel - J @ v
+        return e, e_dot, J, robot.frame_drift(q, v, self.frame)[3:]

@@ -1,0 +1,163 @@
+"""The whole-body controller: the task set, the stance, and one QP solve per control tick.
+
+Tick: ``RobotState -> G1WholeBodyModel.update (one Pinocchio pass) -> task terms -> WholeBodyQP -> WbcSolution``.
+Planners (gait, state machine, scenario scripts) set task references and the stance between ticks; nothing here
+reads back from the solver into the tasks.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import pinocchio as pin
+from numpy.typing import ArrayLike, NDArray
+
+from controllers.contacts import ContactConfig, FootContacts
+from controllers.qp import QPConfig, WbcSolution, WholeBodyQP
+from controllers.robot_description import ACTUATED_JOINTS, FEET, HANDS, sole_frame_name
+from controllers.robot_model import G1WholeBodyModel
+from controllers.state import RobotState
+from controllers.tasks import CoMTask, FrameTask, OrientationTask, PostureTask, Task
+
+__all__ = ["TaskGains", "WbcConfig", "WholeBodyController"]
+
+
+@dataclass(frozen=True, kw_only=True)
+class TaskGains:
+    """PD gains and weight of one task (``kd=None``: 2 sqrt(kp))."""
+
+    kp: float
+    weight: float
+    kd: float | None = None
+
+    def __post_init__(self) -> None:
+        for name in ("kp", "weight"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0):
+                raise ValueError(f"TaskGains.{name} must be finite and >= 0, got {value}")
+        if self.kd is not None and not (math.isfinite(self.kd) and self.kd >= 0):
+            raise ValueError(f"TaskGains.kd must be None or finite and >= 0, got {self.kd}")
+
+
+@dataclass(frozen=True, kw_only=True)
+class WbcConfig:
+    """Task gains and weights (seed document: CoM 1000, feet 100, hands 10, posture 1), contacts, QP, rate."""
+
+    com: TaskGains = TaskGains(kp=100.0, weight=1000.0)
+    feet: TaskGains = TaskGains(kp=100.0, weight=100.0)
+    hands: TaskGains = TaskGains(kp=100.0, weight=10.0)
+    #: Weight of the hands' orientation rows relative to ``hands.weight`` (0: position-only hands).
+    hand_orientation_scale: float = 0.0
+    pelvis: TaskGains = TaskGains(kp=100.0, weight=10.0)
+    posture: TaskGains = TaskGains(kp=10.0, weight=1.0)
+    #: While a hand task is active, the posture stiffness (kp) of that arm's joints is scaled by this (damping is
+    #: kept): the hand owns the arm and posture only damps its null space, instead of biasing the hand's steady
+    #: state towards the nominal arm pose.
+    reach_posture_scale: float = 0.0
+    contacts: ContactConfig = field(default_factory=ContactConfig)
+    qp: QPConfig = field(default_factory=QPConfig)
+    dt: float = 0.002
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.dt) and self.dt > 0):
+            raise ValueError(f"WbcConfig.dt must be finite and > 0, got {self.dt}")
+        if not (math.isfinite(self.reach_posture_scale) and 0 <= self.reach_posture_scale <= 1):
+            raise ValueError(f"WbcConfig.reach_posture_scale must be in [0, 1], got {self.reach_posture_scale}")
+        if not (math.isfinite(self.hand_orientation_scale) and self.hand_orientation_scale >= 0):
+            raise ValueError(f"WbcConfig.hand_orientation_scale must be finite and >= 0, got "
+                             f"{self.hand_orientation_scale}")
+
+
+class WholeBodyController:
+    """Tasks ``com``, ``left_foot``/``right_foot`` (soles), ``left_hand``/``right_hand`` (off until enabled),
+    ``pelvis`` (orientation) and ``posture``, over the QP of :mod:`controllers.qp`."""
+
+    def __init__(self, robot: G1WholeBodyModel, config: WbcConfig | None = None) -> None:
+        self.robot = robot
+        self.config = cfg = config or WbcConfig()
+        self.contacts = FootContacts(cfg.contacts)
+        self.qp = WholeBodyQP(robot, self.contacts, cfg.qp, dt=cfg.dt)
+        self.com = CoMTask(kp=cfg.com.kp, kd=cfg.com.kd, weight=cfg.com.weight)
+        self.feet = {
+            foot: FrameTask(sole_frame_name(foot), kp=cfg.feet.kp, kd=cfg.feet.kd, weight=cfg.feet.weight,
+                            name=f"{foot.split('_')[0]}_foot")
+            for foot in FEET
+        }
+        hand_w = cfg.hands.weight * np.array([1, 1, 1, *(3 * [cfg.hand_orientation_scale])])
+        self.hands = {
+            hand: FrameTask(hand, kp=cfg.hands.kp, kd=cfg.hands.kd, weight=hand_w, name=f"{hand.split('_')[0]}_hand")
+            for hand in HANDS
+        }
+        for task in self.hands.values():
+            task.enabled = False
+        self.pelvis = OrientationTask("pelvis", kp=cfg.pelvis.kp, kd=cfg.pelvis.kd, weight=cfg.pelvis.weight,
+                                      name="pelvis")
+        self.posture = PostureTask(robot.na, kp=cfg.posture.kp, kd=cfg.posture.kd, weight=cfg.posture.weight)
+        self.tasks: dict[str, Task] = {t.name: t for t in (self.com, *self.feet.values(), *self.hands.values(),
+                                                           self.pelvis, self.posture)}
+        self._stance = (True, True)
+        self._arm_joints = {hand: [i for i, j in enumerate(ACTUATED_JOINTS) if j.startswith(hand.split("_")[0])
+                                   and any(k in j for k in ("shoulder", "elbow", "wrist"))] for hand in HANDS}
+
+    # ------------------------------------------------------------------ planner-facing
+    @property
+    def stance(self) -> tuple[bool, bool]:
+        """``(left, right)``: which feet are in contact (their four points carry force)."""
+        return self._stance
+
+    def set_stance(self, left: bool, right: bool) -> None:
+        if not (left or right):
+            raise ValueError("set_stance: at least one foot must be in contact")
+        self._stance = (bool(left), bool(right))
+
+    def set_hand_active(self, hand: str, active: bool) -> None:
+        """Switch the task of ``hand`` (a name in ``HANDS``) on or off, rescaling its arm's posture weight."""
+        if hand not in self.hands:
+            raise ValueError(f"unknown hand {hand!r}; valid: {list(self.hands)}")
+        self.hands[hand].enabled = bool(active)
+        cfg = self.config.posture
+        kp = np.full(self.robot.na, cfg.kp)
+        kd = np.full(self.robot.na, 2.0 * math.sqrt(cfg.kp) if cfg.kd is None else cfg.kd)
+        for name, task in self.hands.items():
+            if task.enabled:
+                kp[self._arm_joints[name]] *= self.config.reach_posture_scale
+        self.posture.set_gains(kp, kd)
+
+    def task(self, name: str) -> Task:
+        try:
+            return self.tasks[name]
+        except KeyError:
+            raise ValueError(f"unknown task {name!r}; valid tasks: {list(self.tasks)}") from None
+
+    def hold_current(self, state: RobotState, posture: ArrayLike | None = None) -> None:
+        """References at the present state: CoM, feet, hands and pelvis where they are (pelvis upright, its yaw
+        kept), posture ``posture`` (na,) or the present joints; stance both feet; warm start forgotten."""
+        robot = self.robot
+        robot.update(state.q, state.v)
+        self.com.set_reference(robot.com(robot.q))
+        for foot, task in self.feet.items():
+            task.set_reference(robot.fk_frame(robot.q, sole_frame_name(foot)))
+        for hand, task in self.hands.items():
+            task.set_reference(robot.fk_frame(robot.q, hand))
+        yaw = pin.rpy.matrixToRpy(robot.fk_frame(robot.q, "pelvis").rotation)[2]
+        self.pelvis.set_reference(pin.rpy.rpyToMatrix(0.0, 0.0, yaw))
+        self.posture.set_reference(robot.q[7:] if posture is None else posture)
+        self._stance = (True, True)
+        self.qp.reset()
+
+    # ------------------------------------------------------------------ tick
+    def compute(self, state: RobotState) -> WbcSolution:
+        """One control tick at ``state``: model update, task terms, QP (with its fallbacks)."""
+        self.robot.update(state.q, state.v)
+        terms = [task.compute(self.robot) for task in self.tasks.values() if task.enabled]
+        return self.qp.solve(terms, self.contacts.point_mask(self._stance))
+
+    @staticmethod
+    def joint_vector(values: dict[str, float]) -> NDArray[np.float64]:
+        """A (na,) joint vector from ``{joint_name: value}`` (others 0)."""
+        unknown = set(values) - set(ACTUATED_JOINTS)
+        if unknown:
+            raise ValueError(f"unknown joints {sorted(unknown)}; valid: {list(ACTUATED_JOINTS)}")
+        return np.array([values.get(name, 0.0) for name in ACTUATED_JOINTS])

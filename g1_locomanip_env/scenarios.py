@@ -1,0 +1,218 @@
+"""Closed-loop scenarios of the whole-body controller on the simulated G1, returning JSON-ready results.
+
+Each ``run_*`` builds a fresh env, runs the QP every 2 ms and returns a dict with the shared keys
+(``scenario, seed, success, fell, sim_time_s, wall_time_s, control_hz, solver, qp, eom_residual_max,
+friction_violation_max_n, torque_limit_violation_max_nm``) and a per-scenario ``metrics`` block.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+from numpy.typing import ArrayLike
+
+from controllers.qp import QPConfig
+from controllers.robot_description import FEET
+from controllers.ik import whole_body_ik
+from controllers.trajectory import QuinticSegment, SO3Path
+from controllers.wbc import WbcConfig, WholeBodyController
+from g1_locomanip_env.env import G1LocoManipEnv
+from g1_locomanip_env.wbc_loop import WbcLoop
+
+__all__ = ["PUSH_DIRECTIONS", "run_reach", "run_stand", "standing_setup"]
+
+PUSH_DIRECTIONS = {"lateral": np.array([0.0, 1.0, 0.0]), "sagittal": np.array([1.0, 0.0, 0.0])}
+#: A stance foot that moves more than this (m) from where it started has stepped.
+STEP_TOLERANCE_M = 0.01
+#: CoM error (m) under which a push counts as recovered.
+RECOVERY_TOLERANCE_M = 0.01
+
+
+class _Recorder:
+    """Collects rendered frames at ``fps`` and writes an mp4."""
+
+    def __init__(self, env: G1LocoManipEnv, path: Path | None, fps: int = 50) -> None:
+        self.env, self.path, self.frames = env, path, []
+        self.every = max(1, round(1.0 / (fps * env.model.opt.timestep)))
+        self.fps = fps
+
+    def maybe_capture(self, tick: int) -> None:
+        if self.path is not None and tick % self.every == 0:
+            self.frames.append(self.env.render())
+
+    def write(self) -> None:
+        if self.path is not None and self.frames:
+            import imageio.v2 as imageio
+
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            imageio.mimwrite(self.path, self.frames, fps=self.fps)
+
+
+def standing_setup(*, seed: int = 0, solver: str = "proxsuite", video: Path | None = None,
+                   config: WbcConfig | None = None) -> tuple[G1LocoManipEnv, WholeBodyController, WbcLoop]:
+    """Env at the ``stand`` keyframe and a controller holding it: CoM, feet and pelvis at their start, posture =
+    the stand pose, both feet in contact."""
+    env = G1LocoManipEnv(render_mode="rgb_array" if video else None)
+    env.reset(seed=seed)
+    config = config or WbcConfig()
+    config = replace(config, qp=replace(config.qp, solver=solver), dt=env.model.opt.timestep)
+    controller = WholeBodyController(env.robot, config)
+    controller.hold_current(env.bridge.state(env.data))
+    return env, controller, WbcLoop(env.model, env.data, env.bridge, controller)
+
+
+def _shared(scenario: str, seed: int, solver: str, env: G1LocoManipEnv, loop: WbcLoop, wall_s: float,
+            success: bool, fell: bool, metrics: dict) -> dict:
+    stats = loop.stats
+    return {
+        "scenario": scenario,
+        "seed": seed,
+        "success": bool(success),
+        "fell": bool(fell),
+        "sim_time_s": float(env.data.time),
+        "wall_time_s": wall_s,
+        "control_hz": 1.0 / env.model.opt.timestep,
+        "solver": solver,
+        "qp": stats.summary(),
+        "eom_residual_max": stats.eom_residual_max,
+        "friction_violation_max_n": stats.friction_violation_max_n,
+        "torque_limit_violation_max_nm": stats.torque_limit_violation_max_nm,
+        "metrics": metrics,
+    }
+
+
+def _feet_positions(controller: WholeBodyController) -> np.ndarray:
+    robot = controller.robot
+    return np.array([robot.fk_frame(robot.q, controller.feet[f].frame).translation for f in FEET])
+
+
+def run_stand(*, seconds: float = 10.0, push_newtons: float = 0.0, push_seconds: float = 0.1, push_at: float = 2.0,
+              push_direction: str = "lateral", seed: int = 0, solver: str = "proxsuite", video: Path | None = None,
+              qp: QPConfig | None = None) -> dict:
+    """Stand in double support; optionally push the pelvis with ``push_newtons`` for ``push_seconds``.
+
+    ``recovery_time_s`` is measured from the push onset to the moment the CoM error falls below 1 cm for good;
+    ``recovered`` means that happened within 2 s, with no step and no fall.
+    """
+    if push_direction not in PUSH_DIRECTIONS:
+        raise ValueError(f"push_direction must be one of {list(PUSH_DIRECTIONS)}, got {push_direction!r}")
+    for name, value in (("seconds", seconds), ("push_seconds", push_seconds), ("push_at", push_at)):
+        if not (math.isfinite(value) and value >= 0):
+            raise ValueError(f"{name} must be finite and >= 0, got {value}")
+    if not math.isfinite(push_newtons):
+        raise ValueError(f"push_newtons must be finite, got {push_newtons}")
+    config = WbcConfig(qp=qp) if qp is not None else None
+    env, controller, loop = standing_setup(seed=seed, solver=solver, video=video, config=config)
+    recorder = _Recorder(env, video)
+    pelvis = env.model.body("pelvis").id
+    force = push_newtons * PUSH_DIRECTIONS[push_direction]
+    com_ref = controller.com.position_ref.copy()
+    feet0 = _feet_positions(controller)
+    dt = env.model.opt.timestep
+    n_ticks = round(seconds / dt)
+    com_err = np.zeros(n_ticks)
+    fell = stepped = False
+    t_wall = time.perf_counter()
+    for k in range(n_ticks):
+        t = k * dt
+        pushing = push_newtons != 0.0 and push_at <= t < push_at + push_seconds
+        env.data.xfrc_applied[pelvis, :3] = force if pushing else 0.0
+        loop.tick()
+        robot = controller.robot
+        com_err[k] = np.linalg.norm(robot.com(robot.q) - com_ref)
+        stepped |= bool(np.linalg.norm(_feet_positions(controller) - feet0, axis=1).max() > STEP_TOLERANCE_M)
+        recorder.maybe_capture(k)
+        env.step_physics()
+        if env.fallen():
+            fell = True
+            break
+    wall = time.perf_counter() - t_wall
+    recorder.write()
+    com_err = com_err[: k + 1]
+    if push_newtons != 0.0:
+        start = round(push_at / dt)
+        bad = np.nonzero(com_err > RECOVERY_TOLERANCE_M)[0]
+        if fell or start >= len(com_err):
+            recovery = None
+        elif len(bad) == 0 or bad[-1] < start:
+            recovery = 0.0
+        elif bad[-1] + 1 < len(com_err):
+            recovery = (bad[-1] + 1 - start) * dt
+        else:
+            recovery = None
+        recovered = recovery is not None and recovery <= 2.0 and not stepped and not fell
+        success = recovered
+    else:
+        recovery, recovered = None, not fell and not stepped
+        success = recovered and com_err.max() < 0.005
+    metrics = {"com_error_max_m": float(com_err.max()), "recovered": bool(recovered), "recovery_time_s": recovery,
+               "stepped": bool(stepped), "push_newtons": push_newtons, "push_direction": push_direction,
+               "com_error_final_m": float(com_err[-1])}
+    return _shared("stand", seed, solver, env, loop, wall, success, fell, metrics)
+
+
+def run_reach(*, hand: str = "left", target_offset: ArrayLike = (0.0, 0.0, 0.0), seed: int = 0,
+              solver: str = "proxsuite", seconds: float = 4.0, reach_seconds: float = 1.5,
+              video: Path | None = None) -> dict:
+    """Reach with one hand, in double support, to its nominal position plus ``target_offset`` (pelvis frame, m).
+
+    A whole-body IK gives one configuration with the hand at the target (feet and CoM xy kept, pelvis upright as
+    far as it can); the hand, CoM, posture and pelvis references follow quintics to it in ``reach_seconds``, then
+    hold. ``hand_error_m`` is the distance to the target at the end; ``com_error_max_m`` is against the CoM
+    reference; ``plan_hand_error_m`` says how well the IK itself reached (a target out of the body's reach).
+    """
+    if hand not in ("left", "right"):
+        raise ValueError(f"hand must be 'left' or 'right', got {hand!r}")
+    offset = np.asarray(target_offset, dtype=float)
+    if offset.shape != (3,) or not np.all(np.isfinite(offset)):
+        raise ValueError(f"target_offset must be three finite numbers (m), got {target_offset}")
+    if not (math.isfinite(seconds) and seconds > reach_seconds > 0):
+        raise ValueError(f"need seconds > reach_seconds > 0, got {seconds}, {reach_seconds}")
+    env, controller, loop = standing_setup(seed=seed, solver=solver, video=video)
+    recorder = _Recorder(env, video)
+    task = controller.hands[f"{hand}_rubber_hand"]
+    controller.set_hand_active(task.frame, True)
+    robot = controller.robot
+    q0 = robot.q.copy()
+    start = robot.fk_frame(q0, task.frame)
+    pelvis0 = robot.fk_frame(q0, "pelvis").rotation
+    target = start.translation + pelvis0 @ offset
+    # Whole-body plan: one configuration (IK) with the hand at the target and the feet and CoM xy kept; the
+    # posture, CoM and pelvis references move to it together with the hand, so no two tasks fight at the end.
+    plan = whole_body_ik(robot, q0, {task.frame: target})
+    hand_path = QuinticSegment.between(start.translation, target, reach_seconds)
+    com_path = QuinticSegment.between(controller.com.position_ref, plan.com, reach_seconds)
+    posture_path = QuinticSegment.between(q0[7:], plan.q[7:], reach_seconds)
+    pelvis_rot = SO3Path(pelvis0, robot.fk_frame(plan.q, "pelvis").rotation, reach_seconds)
+    dt = env.model.opt.timestep
+    n_ticks = round(seconds / dt)
+    com_err_max, fell = 0.0, False
+    zero3 = np.zeros(3)
+    t_wall = time.perf_counter()
+    for k in range(n_ticks):
+        t = k * dt
+        p, v, a = hand_path.sample(t)
+        task.set_reference(pin.SE3(start.rotation, p), np.concatenate([v, zero3]), np.concatenate([a, zero3]))
+        controller.com.set_reference(*com_path.sample(t))
+        controller.posture.set_reference(*posture_path.sample(t))
+        controller.pelvis.set_reference(*pelvis_rot.sample(t))
+        loop.tick()
+        com_err_max = max(com_err_max, float(np.linalg.norm(robot.com(robot.q) - controller.com.position_ref)))
+        recorder.maybe_capture(k)
+        env.step_physics()
+        if env.fallen():
+            fell = True
+            break
+    wall = time.perf_counter() - t_wall
+    recorder.write()
+    state = env.bridge.state(env.data)
+    robot.update(state.q, state.v)
+    hand_error = float(np.linalg.norm(robot.fk_frame(robot.q, task.frame).translation - target))
+    metrics = {"hand": hand, "target_offset_m": offset.tolist(), "hand_error_m": hand_error,
+               "com_error_max_m": com_err_max, "plan_hand_error_m": plan.hand_errors_m[task.frame]}
+    return _shared("reach", seed, solver, env, loop, wall, not fell and hand_error < 0.01, fell, metrics)

@@ -1,0 +1,46 @@
+"""The control loop on the simulator: every physics step (2 ms) one whole-body-controller tick, then ``mj_step``.
+
+Tick = state read (bridge) -> Pinocchio update -> tasks -> QP build and solve -> ``ctrl`` write; it is timed as a
+whole for the diagnostics. The MuJoCo timestep equals the controller's ``dt``: one QP per physics step, with the
+torque held over it (zero-order hold).
+"""
+
+from __future__ import annotations
+
+import time
+
+import mujoco
+
+from controllers.diagnostics import QPStats
+from controllers.qp import WbcSolution
+from controllers.wbc import WholeBodyController
+from g1_locomanip_env.bridge import MujocoPinocchioBridge
+
+__all__ = ["WbcLoop"]
+
+
+class WbcLoop:
+    def __init__(self, model: mujoco.MjModel, data: mujoco.MjData, bridge: MujocoPinocchioBridge,
+                 controller: WholeBodyController) -> None:
+        if abs(model.opt.timestep - controller.config.dt) > 1e-12:
+            raise ValueError(f"MuJoCo timestep {model.opt.timestep} s must equal the controller dt "
+                             f"{controller.config.dt} s")
+        self.model, self.data, self.bridge, self.controller = model, data, bridge, controller
+        self.stats = QPStats()
+        self.last: WbcSolution | None = None
+
+    def tick(self) -> WbcSolution:
+        """One controller tick: read the state, solve, write the torques (not stepping the physics)."""
+        t0 = time.perf_counter()
+        state = self.bridge.state(self.data)
+        sol = self.controller.compute(state)
+        self.bridge.write_torques(self.data, sol.tau)
+        self.stats.record(sol, (time.perf_counter() - t0) * 1e3)
+        self.last = sol
+        return sol
+
+    def step(self) -> WbcSolution:
+        """Tick, then advance the physics by one timestep."""
+        sol = self.tick()
+        mujoco.mj_step(self.model, self.data)
+        return sol

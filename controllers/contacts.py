@@ -61,9 +61,8 @@ class FootContacts:
 
     def jacobian(self, robot: G1WholeBodyModel, out: NDArray[np.float64]) -> NDArray[np.float64]:
         """Stacked point Jacobians (3 n_points, nv): linear rows in world axes, written into ``out``."""
-        q = robot.q
         for i, frame in enumerate(self.frames):
-            out[3 * i : 3 * i + 3] = robot.jacobian_frame(q, frame)[:3]
+            out[3 * i : 3 * i + 3] = robot.jacobian_lwa(robot.frame_id(frame))[:3]
         return out
 
     def friction_violation(self, forces: NDArray[np.float64], mask: NDArray[np.bool_]) -> float:

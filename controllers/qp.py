@@ -122,9 +122,9 @@ class WholeBodyQP:
         self.l_box[self._tau], self.u_box[self._tau] = -robot.tau_max, robot.tau_max
         self._qdd_joints = slice(6, nv)
         self._fz = np.arange(nv + na + 2, self.n, 3)
-        self._diag_tau = (np.arange(nv, nv + na),) * 2
-        self._diag_f = (np.arange(nv + na, self.n),) * 2
-        self._diag_qdd = (np.arange(nv),) * 2
+        diag = np.arange(nv, self.n)
+        self.H[diag, diag] = np.concatenate([np.full(na, self.config.reg_tau), np.full(3 * nc, self.config.reg_f)])
+        self._H_qdd = np.zeros((nv, nv))
         self._Jc = np.zeros((3 * nc, nv))
 
         self.solver = make_solver(self.config.solver, self.n, self.n_eq, self.n_in)
@@ -139,10 +139,10 @@ class WholeBodyQP:
         w = np.concatenate([t.weights for t in terms])  # (k,)
         rhs = np.concatenate([t.rhs for t in terms])  # (k,)
         Jw = J.T * w  # (nv, k)
-        self.H[:nv, :nv] = Jw @ J
-        self.H[self._diag_qdd] += cfg.reg_qdd
-        self.H[self._diag_tau] = cfg.reg_tau
-        self.H[self._diag_f] = cfg.reg_f
+        H_qdd = self._H_qdd
+        np.matmul(Jw, J, out=H_qdd)
+        H_qdd.flat[:: nv + 1] += cfg.reg_qdd
+        self.H[:nv, :nv] = H_qdd
         self.g[:nv] = -Jw @ rhs
 
         Jc = self.contacts.jacobian(robot, self._Jc)
@@ -180,20 +180,20 @@ class WholeBodyQP:
         solve_ms = (time.perf_counter() - t0) * 1e3
         status, iterations = raw.status, raw.iterations
         fallback = None
-        ok = raw.ok and self._acceptable(problem, raw.x)
-        if not ok:
+        eom = self._residual_if_acceptable(problem, raw)
+        if eom is None:
             fallback = "cold_resolve"
             t0 = time.perf_counter()
             raw = self.solver.solve(problem, warm=False)
             solve_ms += (time.perf_counter() - t0) * 1e3
             iterations += raw.iterations
-            ok = raw.ok and self._acceptable(problem, raw.x)
-            if ok:
+            eom = self._residual_if_acceptable(problem, raw)
+            if eom is not None:
                 status = raw.status
+        ok = eom is not None
         if ok:
             x = raw.x
-            qdd, tau, f = x[: self.nv].copy(), x[self._tau].copy(), x[self._f].reshape(self.nc, 3).copy()
-            eom = float(np.abs(problem.A @ x - problem.b).max())
+            qdd, tau, f = x[: self.nv], x[self._tau], x[self._f].reshape(self.nc, 3)
             torque_violation = float(np.max(np.abs(tau) - self.robot.tau_max, initial=0.0))
             friction = self.contacts.friction_violation(f, mask)
             tau_cmd = np.clip(tau, -self.robot.tau_max, self.robot.tau_max)
@@ -207,18 +207,19 @@ class WholeBodyQP:
                            status=status, eom_residual=eom, friction_violation_n=friction,
                            torque_violation_nm=torque_violation, fallback=fallback, contact_mask=mask)
 
-    def _acceptable(self, problem: QPProblem, x: NDArray[np.float64]) -> bool:
-        cfg = self.config
-        if x is None or not np.all(np.isfinite(x)):
-            return False
-        if np.abs(x[: self.nv]).max() > cfg.qdd_runaway:
-            return False
-        if np.abs(problem.A @ x - problem.b).max() > cfg.eom_tol:
-            return False
+    def _residual_if_acceptable(self, problem: QPProblem, raw) -> float | None:
+        """The EoM residual (inf-norm) if the solution is acceptable, else None: the backend says solved, all
+        values finite, no runaway acceleration, EoM residual and every bound within tolerance."""
+        cfg, x = self.config, raw.x
+        if not raw.ok or x is None or not np.isfinite(x).all() or np.abs(x[: self.nv]).max() > cfg.qdd_runaway:
+            return None
+        eom = float(np.abs(problem.A @ x - problem.b).max())
+        if eom > cfg.eom_tol:
+            return None
         Cx = problem.C @ x
-        tol = cfg.bound_tol
-        return bool(np.all(Cx <= problem.u + tol) and np.all(Cx >= problem.l - tol)
-                    and np.all(x <= problem.u_box + tol) and np.all(x >= problem.l_box - tol))
+        violation = max((Cx - problem.u).max(), (problem.l - Cx).max(), (x - problem.u_box).max(),
+                        (problem.l_box - x).max())
+        return eom if violation <= cfg.bound_tol else None
 
     def reset(self) -> None:
         """Forget the warm start and the last good torques (start of an episode)."""

@@ -81,6 +81,8 @@ class G1WholeBodyModel:
 
         self._q = np.full(self.nq, np.nan)
         self._v = np.full(self.nv, np.nan)
+        self._q_view, self._v_view = self._q.view(), self._v.view()
+        self._q_view.flags.writeable = self._v_view.flags.writeable = False
         self._a0 = np.zeros(self.nv)
         self._lower = np.tril_indices(self.nv, -1)
 
@@ -117,16 +119,27 @@ class G1WholeBodyModel:
     @property
     def q(self) -> NDArray[np.float64]:
         """Configuration of the last :meth:`update` (read-only view; pass it back to skip the state check)."""
-        view = self._q.view()
-        view.flags.writeable = False
-        return view
+        return self._q_view
 
     @property
     def v(self) -> NDArray[np.float64]:
         """Velocity of the last :meth:`update` (read-only view)."""
-        view = self._v.view()
-        view.flags.writeable = False
-        return view
+        return self._v_view
+
+    # ------------------------------------------------------------------ current-state readers (per tick)
+    # After update(), tasks read the result through these, by frame id, without state checks or copies.
+    def placement(self, fid: int) -> pin.SE3:
+        """World pose of frame ``fid`` at the current state (Pinocchio's own object: read, do not modify)."""
+        return self.data.oMf[fid]
+
+    def jacobian_lwa(self, fid: int) -> NDArray[np.float64]:
+        """LOCAL_WORLD_ALIGNED Jacobian (6, nv) of frame ``fid`` at the current state."""
+        return pin.getFrameJacobian(self.model, self.data, fid, _LWA)
+
+    def drift_lwa(self, fid: int) -> NDArray[np.float64]:
+        """Drift J_dot v (6,) of frame ``fid`` at the current state (classical acceleration at qdd = 0)."""
+        # NOTE: copy: .vector is a view into the temporary Motion pinocchio returns.
+        return np.array(pin.getFrameClassicalAcceleration(self.model, self.data, fid, _LWA).vector)
 
     def _ensure(self, q: NDArray[np.float64], v: NDArray[np.float64] | None = None) -> None:
         same_q = (q.base is self._q) or np.array_equal(q, self._q)
@@ -162,19 +175,19 @@ class G1WholeBodyModel:
         """World pose of frame ``name``."""
         fid = self.frame_id(name)
         self._ensure(q)
-        return pin.SE3(self.data.oMf[fid])
+        return pin.SE3(self.placement(fid))
 
     def jacobian_frame(self, q: NDArray[np.float64], name: str) -> NDArray[np.float64]:
         """Frame Jacobian (6, nv) in LOCAL_WORLD_ALIGNED: rows [linear; angular] in world axes."""
         fid = self.frame_id(name)
         self._ensure(q)
-        return pin.getFrameJacobian(self.model, self.data, fid, _LWA)
+        return self.jacobian_lwa(fid)
 
     def frame_drift(self, q: NDArray[np.float64], v: NDArray[np.float64], name: str) -> NDArray[np.float64]:
         """Drift J_dot v (6,) of :meth:`jacobian_frame`: the frame's classical acceleration at qdd = 0."""
         fid = self.frame_id(name)
         self._ensure(q, v)
-        return pin.getFrameClassicalAcceleration(self.model, self.data, fid, _LWA).vector.copy()
+        return self.drift_lwa(fid)
 
     def frame_velocity(self, q: NDArray[np.float64], v: NDArray[np.float64], name: str) -> NDArray[np.float64]:
         """Twist (6,) of frame ``name`` in LOCAL_WORLD_ALIGNED: [p_dot_w; omega_w]."""

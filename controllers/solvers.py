@@ -49,6 +49,8 @@ class ProxsuiteSolver:
         self.n, self.n_eq, self.n_in = n, n_eq, n_in
         self.eps_abs, self.max_iter = eps_abs, max_iter
         self._qp = None
+        self._solved = self._proxqp.QPSolverOutput.PROXQP_SOLVED
+        self._warm = self._proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
 
     def _new(self, p: QPProblem):
         qp = self._proxqp.dense.QP(self.n, self.n_eq, self.n_in, True)
@@ -64,12 +66,13 @@ class ProxsuiteSolver:
         else:
             self._qp = self._new(p)
         self._qp.solve()
-        # NOTE: the default initial guess is EQUALITY_CONSTRAINED; warm starts must be asked for explicitly.
-        self._qp.settings.initial_guess = self._proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
-        info = self._qp.results.info
-        status = info.status
-        return RawSolution(x=np.array(self._qp.results.x), ok=status == self._proxqp.QPSolverOutput.PROXQP_SOLVED,
-                           status=status.name, iterations=int(info.iter))
+        # NOTE: the default initial guess is EQUALITY_CONSTRAINED; warm starts must be asked for explicitly, and
+        # only once there is a previous result (asking before the first solve crashes proxsuite 0.8).
+        self._qp.settings.initial_guess = self._warm
+        results = self._qp.results
+        status = results.info.status
+        return RawSolution(x=results.x.copy(), ok=status == self._solved, status=status.name,
+                           iterations=results.info.iter)
 
     def reset(self) -> None:
         self._qp = None

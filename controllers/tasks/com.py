@@ -25,11 +25,11 @@ class CoMTask(Task):
         self._set_feedforward(velocity, acceleration)
 
     def error_terms(self, robot: G1WholeBodyModel):
-        q, v = robot.q, robot.v
-        J = robot.jacobian_com(q)
-        e = self.position_ref - robot.com(q)
-        e_dot = self._ref_vel - J @ v
-        return e, e_dot, J, robot.com_drift(q, v)
+        d = robot.data
+        J = d.Jcom
+        e = self.position_ref - d.com[0]
+        e_dot = self._ref_vel - d.vcom[0]
+        return e, e_dot, J, d.acom[0]
 
     def current(self, robot: G1WholeBodyModel) -> NDArray[np.float64]:
         return robot.com(robot.q)

@@ -38,10 +38,11 @@ class FrameTask(Task):
         self._set_feedforward(velocity, acceleration)
 
     def error_terms(self, robot: G1WholeBodyModel):
-        q, v = robot.q, robot.v
-        T = robot.fk_frame(q, self.frame)
-        J = robot.jacobian_frame(q, self.frame)
-        e = np.concatenate([self.pose_ref.translation - T.translation,
-                            pin.log3(self.pose_ref.rotation @ T.rotation.T)])
-        e_dot = self._ref_vel - J @ v
-        return e, e_dot, J, robot.frame_drift(q, v, self.frame)
+        fid = robot.frame_id(self.frame)
+        T = robot.placement(fid)
+        J = robot.jacobian_lwa(fid)
+        e = np.empty(6)
+        e[:3] = self.pose_ref.translation - T.translation
+        e[3:] = pin.log3(self.pose_ref.rotation @ T.rotation.T)
+        e_dot = self._ref_vel - J @ robot.v
+        return e, e_dot, J, robot.drift_lwa(fid)

@@ -30,9 +30,8 @@ class OrientationTask(Task):
         self._set_feedforward(angular_velocity, angular_acceleration)
 
     def error_terms(self, robot: G1WholeBodyModel):
-        q, v = robot.q, robot.v
-        R = robot.fk_frame(q, self.frame).rotation
-        J = robot.jacobian_frame(q, self.frame)[3:]
-        e = pin.log3(self.rotation_ref @ R.T)
-        e_dot = self._ref_vel - J @ v
-        return e, e_dot, J, robot.frame_drift(q, v, self.frame)[3:]
+        fid = robot.frame_id(self.frame)
+        J = robot.jacobian_lwa(fid)[3:]
+        e = pin.log3(self.rotation_ref @ robot.placement(fid).rotation.T)
+        e_dot = self._ref_vel - J @ robot.v
+        return e, e_dot, J, robot.drift_lwa(fid)[3:]

@@ -1,0 +1,70 @@
+"""Run one closed-loop scenario of the whole-body QP on the simulated G1 and write its metrics as JSON.
+
+    python scripts/run_scenario.py stand --seconds 10 --push-newtons 40 --push-seconds 0.1 --push-at 2.0 \\
+        --push-direction lateral --seed 0 --json out.json [--video out.mp4] [--solver proxsuite|osqp]
+    python scripts/run_scenario.py reach --hand left --target-offset 0.1 0.05 0.1 --seed 0 --json out.json
+
+The exit code is 0 whether or not the scenario succeeded (``success`` in the JSON); non-zero only on an error.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from controllers.solvers import SOLVERS
+from g1_locomanip_env.scenarios import PUSH_DIRECTIONS, run_reach, run_stand
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="scenario", required=True)
+
+    def common(p: argparse.ArgumentParser) -> None:
+        p.add_argument("--seed", type=int, default=0)
+        p.add_argument("--json", type=Path, help="write the result here (it is printed either way)")
+        p.add_argument("--video", type=Path, help="render an mp4 of the run")
+        p.add_argument("--solver", choices=list(SOLVERS), default="proxsuite")
+
+    stand = sub.add_parser("stand", help="double-support balance, optionally pushed at the pelvis")
+    stand.add_argument("--seconds", type=float, default=10.0)
+    stand.add_argument("--push-newtons", type=float, default=0.0)
+    stand.add_argument("--push-seconds", type=float, default=0.1)
+    stand.add_argument("--push-at", type=float, default=2.0)
+    stand.add_argument("--push-direction", choices=list(PUSH_DIRECTIONS), default="lateral")
+    common(stand)
+
+    reach = sub.add_parser("reach", help="reach with one hand to an offset from its nominal position")
+    reach.add_argument("--hand", choices=["left", "right"], default="left")
+    reach.add_argument("--target-offset", type=float, nargs=3, default=[0.1, 0.05, 0.1], metavar=("DX", "DY", "DZ"),
+                       help="offset from the nominal hand position in the pelvis frame (m)")
+    reach.add_argument("--seconds", type=float, default=4.0)
+    common(reach)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    try:
+        if args.scenario == "stand":
+            result = run_stand(seconds=args.seconds, push_newtons=args.push_newtons, push_seconds=args.push_seconds,
+                               push_at=args.push_at, push_direction=args.push_direction, seed=args.seed,
+                               solver=args.solver, video=args.video)
+        else:
+            result = run_reach(hand=args.hand, target_offset=args.target_offset, seconds=args.seconds,
+                               seed=args.seed, solver=args.solver, video=args.video)
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    text = json.dumps(result, indent=2)
+    print(text)
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(text + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -39,7 +39,9 @@ class ContactConfig:
         if not (isinstance(self.n_faces, int) and self.n_faces >= 4):
             raise ValueError(f"ContactConfig.n_faces must be an int >= 4, got {self.n_faces}")
         if not (0 <= self.fz_min_n < self.fz_max_n and math.isfinite(self.fz_max_n)):
-            raise ValueError(f"ContactConfig needs 0 <= fz_min_n < fz_max_n < inf, got {self.fz_min_n}, {self.fz_max_n}")
+            raise ValueError(
+                f"ContactConfig needs 0 <= fz_min_n < fz_max_n < inf, got {self.fz_min_n}, {self.fz_max_n}"
+            )
 
 
 class FootContacts:

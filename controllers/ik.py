@@ -44,10 +44,18 @@ class IKResult:
     iterations: int
 
 
-def whole_body_ik(robot: G1WholeBodyModel, q0: NDArray[np.float64], hand_targets: dict[str, NDArray[np.float64]],
-                  *, com_target: NDArray[np.float64] | None = None, posture: NDArray[np.float64] | None = None,
-                  weights: IKWeights | None = None, iterations: int = 300, tol: float = 1e-6,
-                  max_step: float = 0.05) -> IKResult:
+def whole_body_ik(
+    robot: G1WholeBodyModel,
+    q0: NDArray[np.float64],
+    hand_targets: dict[str, NDArray[np.float64]],
+    *,
+    com_target: NDArray[np.float64] | None = None,
+    posture: NDArray[np.float64] | None = None,
+    weights: IKWeights | None = None,
+    iterations: int = 300,
+    tol: float = 1e-6,
+    max_step: float = 0.05,
+) -> IKResult:
     """Configuration near ``q0`` putting each hand frame of ``hand_targets`` at its world position, the feet where
     they are in ``q0``, the CoM at ``com_target`` (default: its ``q0`` position; xy and z weighted separately), the
     pelvis upright and the joints near ``posture`` (default: ``q0``'s)."""
@@ -94,6 +102,8 @@ def whole_body_ik(robot: G1WholeBodyModel, q0: NDArray[np.float64], hand_targets
         if np.abs(dq).max() < tol:
             break
     pin.framesForwardKinematics(model, data, q)
-    errors = {f: float(np.linalg.norm(np.asarray(t) - data.oMf[robot.frame_id(f)].translation))
-              for f, t in hand_targets.items()}
+    errors = {
+        f: float(np.linalg.norm(np.asarray(t) - data.oMf[robot.frame_id(f)].translation))
+        for f, t in hand_targets.items()
+    }
     return IKResult(q=q, com=pin.centerOfMass(model, data, q).copy(), hand_errors_m=errors, iterations=it)

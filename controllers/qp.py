@@ -57,8 +57,16 @@ class QPConfig:
     def __post_init__(self) -> None:
         if self.solver not in SOLVERS:
             raise ValueError(f"QPConfig.solver must be one of {list(SOLVERS)}, got {self.solver!r}")
-        for name in ("reg_qdd", "reg_tau", "reg_f", "qdd_max", "limit_horizon_s", "eom_tol", "bound_tol",
-                     "qdd_runaway"):
+        for name in (
+            "reg_qdd",
+            "reg_tau",
+            "reg_f",
+            "qdd_max",
+            "limit_horizon_s",
+            "eom_tol",
+            "bound_tol",
+            "qdd_runaway",
+        ):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"QPConfig.{name} must be finite and > 0, got {value}")
@@ -91,8 +99,9 @@ class WbcSolution:
 class WholeBodyQP:
     """Builds and solves the QP above for a robot and its foot contacts."""
 
-    def __init__(self, robot: G1WholeBodyModel, contacts: FootContacts, config: QPConfig | None = None,
-                 dt: float = 0.002) -> None:
+    def __init__(
+        self, robot: G1WholeBodyModel, contacts: FootContacts, config: QPConfig | None = None, dt: float = 0.002
+    ) -> None:
         self.robot, self.contacts = robot, contacts
         self.config = config or QPConfig()
         self.dt = dt
@@ -203,9 +212,19 @@ class WholeBodyQP:
             qdd, f = np.zeros(self.nv), np.zeros((self.nc, 3))
             tau_cmd = self._last_tau.copy()
             eom, torque_violation, friction = math.nan, 0.0, 0.0
-        return WbcSolution(qdd=qdd, tau=tau_cmd, f_contacts=f, solve_time_ms=solve_ms, iterations=iterations,
-                           status=status, eom_residual=eom, friction_violation_n=friction,
-                           torque_violation_nm=torque_violation, fallback=fallback, contact_mask=mask)
+        return WbcSolution(
+            qdd=qdd,
+            tau=tau_cmd,
+            f_contacts=f,
+            solve_time_ms=solve_ms,
+            iterations=iterations,
+            status=status,
+            eom_residual=eom,
+            friction_violation_n=friction,
+            torque_violation_nm=torque_violation,
+            fallback=fallback,
+            contact_mask=mask,
+        )
 
     def _residual_if_acceptable(self, problem: QPProblem, raw) -> float | None:
         """The EoM residual (inf-norm) if the solution is acceptable, else None: the backend says solved, all
@@ -217,8 +236,9 @@ class WholeBodyQP:
         if eom > cfg.eom_tol:
             return None
         Cx = problem.C @ x
-        violation = max((Cx - problem.u).max(), (problem.l - Cx).max(), (x - problem.u_box).max(),
-                        (problem.l_box - x).max())
+        violation = max(
+            (Cx - problem.u).max(), (problem.l - Cx).max(), (x - problem.u_box).max(), (problem.l_box - x).max()
+        )
         return eom if violation <= cfg.bound_tol else None
 
     def reset(self) -> None:

@@ -1,8 +1,8 @@
 """QP backends behind one interface: proxsuite (dense, warm-started; the default) and OSQP (for comparison).
 
-Problem form: ``min 1/2 x^T H x + g^T x  s.t.  A x = b,  l <= C x <= u,  l_box <= x <= u_box``. Each backend keeps its problem
-structure across ticks (dimensions never change) and warm-starts from the previous solution; ``warm=False``
-discards that and solves from scratch.
+Problem form: ``min 1/2 x^T H x + g^T x  s.t.  A x = b,  l <= C x <= u,  l_box <= x <= u_box``.
+Each backend keeps its problem structure across ticks (dimensions never change) and warm-starts from the
+previous solution; ``warm=False`` discards that and solves from scratch.
 """
 
 from __future__ import annotations
@@ -71,8 +71,9 @@ class ProxsuiteSolver:
         self._qp.settings.initial_guess = self._warm
         results = self._qp.results
         status = results.info.status
-        return RawSolution(x=results.x.copy(), ok=status == self._solved, status=status.name,
-                           iterations=results.info.iter)
+        return RawSolution(
+            x=results.x.copy(), ok=status == self._solved, status=status.name, iterations=results.info.iter
+        )
 
     def reset(self) -> None:
         self._qp = None
@@ -110,10 +111,19 @@ class OsqpSolver:
         self._K_order = _csc_entries(K)
         self._solver = self._osqp.OSQP()
         self._eye = np.eye(self.n)
-        self._solver.setup(P=self._csc(P, p.H, self._P_order), q=p.g, A=self._csc(K, self._stack(p), self._K_order),
-                           l=np.concatenate([p.b, p.l, p.l_box]), u=np.concatenate([p.b, p.u, p.u_box]),
-                           eps_abs=self.eps_abs,
-                           eps_rel=0.0, max_iter=self.max_iter, polishing=True, warm_starting=True, verbose=False)
+        self._solver.setup(
+            P=self._csc(P, p.H, self._P_order),
+            q=p.g,
+            A=self._csc(K, self._stack(p), self._K_order),
+            l=np.concatenate([p.b, p.l, p.l_box]),
+            u=np.concatenate([p.b, p.u, p.u_box]),
+            eps_abs=self.eps_abs,
+            eps_rel=0.0,
+            max_iter=self.max_iter,
+            polishing=True,
+            warm_starting=True,
+            verbose=False,
+        )
 
     def _stack(self, p: QPProblem) -> NDArray[np.float64]:
         return np.vstack([p.A, p.C, self._eye])
@@ -128,10 +138,15 @@ class OsqpSolver:
         if self._solver is None or not warm:
             self._setup(p)
         else:
-            self._solver.update(Px=p.H[self._P_order], q=p.g, Ax=self._stack(p)[self._K_order],
-                                l=np.concatenate([p.b, p.l, p.l_box]), u=np.concatenate([p.b, p.u, p.u_box]))
-        res = self._solver.solve()
-        ok = res.info.status_val == self._osqp.constant("OSQP_SOLVED")
+            self._solver.update(
+                Px=p.H[self._P_order],
+                q=p.g,
+                Ax=self._stack(p)[self._K_order],
+                l=np.concatenate([p.b, p.l, p.l_box]),
+                u=np.concatenate([p.b, p.u, p.u_box]),
+            )
+        res = self._solver.solve(raise_error=False)  # a failure is reported by status, handled by the caller
+        ok = res.info.status_val == self._osqp.SolverStatus.OSQP_SOLVED
         x = None if res.x is None else np.array(res.x)
         return RawSolution(x=x, ok=ok, status=str(res.info.status), iterations=int(res.info.iter))
 

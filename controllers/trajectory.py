@@ -24,8 +24,17 @@ class QuinticSegment:
     duration: float
 
     @classmethod
-    def between(cls, p0: ArrayLike, p1: ArrayLike, duration: float, *, v0: ArrayLike = 0.0, v1: ArrayLike = 0.0,
-                a0: ArrayLike = 0.0, a1: ArrayLike = 0.0) -> QuinticSegment:
+    def between(
+        cls,
+        p0: ArrayLike,
+        p1: ArrayLike,
+        duration: float,
+        *,
+        v0: ArrayLike = 0.0,
+        v1: ArrayLike = 0.0,
+        a0: ArrayLike = 0.0,
+        a1: ArrayLike = 0.0,
+    ) -> QuinticSegment:
         if not (np.isfinite(duration) and duration > 0):
             raise ValueError(f"duration must be finite and > 0, got {duration}")
         p0, p1 = np.asarray(p0, dtype=float), np.asarray(p1, dtype=float)

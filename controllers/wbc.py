@@ -66,8 +66,9 @@ class WbcConfig:
         if not (math.isfinite(self.reach_posture_scale) and 0 <= self.reach_posture_scale <= 1):
             raise ValueError(f"WbcConfig.reach_posture_scale must be in [0, 1], got {self.reach_posture_scale}")
         if not (math.isfinite(self.hand_orientation_scale) and self.hand_orientation_scale >= 0):
-            raise ValueError(f"WbcConfig.hand_orientation_scale must be finite and >= 0, got "
-                             f"{self.hand_orientation_scale}")
+            raise ValueError(
+                f"WbcConfig.hand_orientation_scale must be finite and >= 0, got {self.hand_orientation_scale}"
+            )
 
 
 class WholeBodyController:
@@ -81,8 +82,13 @@ class WholeBodyController:
         self.qp = WholeBodyQP(robot, self.contacts, cfg.qp, dt=cfg.dt)
         self.com = CoMTask(kp=cfg.com.kp, kd=cfg.com.kd, weight=cfg.com.weight)
         self.feet = {
-            foot: FrameTask(sole_frame_name(foot), kp=cfg.feet.kp, kd=cfg.feet.kd, weight=cfg.feet.weight,
-                            name=f"{foot.split('_')[0]}_foot")
+            foot: FrameTask(
+                sole_frame_name(foot),
+                kp=cfg.feet.kp,
+                kd=cfg.feet.kd,
+                weight=cfg.feet.weight,
+                name=f"{foot.split('_')[0]}_foot",
+            )
             for foot in FEET
         }
         hand_w = cfg.hands.weight * np.array([1, 1, 1, *(3 * [cfg.hand_orientation_scale])])
@@ -92,14 +98,22 @@ class WholeBodyController:
         }
         for task in self.hands.values():
             task.enabled = False
-        self.pelvis = OrientationTask("pelvis", kp=cfg.pelvis.kp, kd=cfg.pelvis.kd, weight=cfg.pelvis.weight,
-                                      name="pelvis")
+        self.pelvis = OrientationTask(
+            "pelvis", kp=cfg.pelvis.kp, kd=cfg.pelvis.kd, weight=cfg.pelvis.weight, name="pelvis"
+        )
         self.posture = PostureTask(robot.na, kp=cfg.posture.kp, kd=cfg.posture.kd, weight=cfg.posture.weight)
-        self.tasks: dict[str, Task] = {t.name: t for t in (self.com, *self.feet.values(), *self.hands.values(),
-                                                           self.pelvis, self.posture)}
+        self.tasks: dict[str, Task] = {
+            t.name: t for t in (self.com, *self.feet.values(), *self.hands.values(), self.pelvis, self.posture)
+        }
         self._stance = (True, True)
-        self._arm_joints = {hand: [i for i, j in enumerate(ACTUATED_JOINTS) if j.startswith(hand.split("_")[0])
-                                   and any(k in j for k in ("shoulder", "elbow", "wrist"))] for hand in HANDS}
+        self._arm_joints = {
+            hand: [
+                i
+                for i, j in enumerate(ACTUATED_JOINTS)
+                if j.startswith(hand.split("_")[0]) and any(k in j for k in ("shoulder", "elbow", "wrist"))
+            ]
+            for hand in HANDS
+        }
 
     # ------------------------------------------------------------------ planner-facing
     @property

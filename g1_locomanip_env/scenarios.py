@@ -16,9 +16,9 @@ import numpy as np
 import pinocchio as pin
 from numpy.typing import ArrayLike
 
+from controllers.ik import whole_body_ik
 from controllers.qp import QPConfig
 from controllers.robot_description import FEET
-from controllers.ik import whole_body_ik
 from controllers.trajectory import QuinticSegment, SO3Path
 from controllers.wbc import WbcConfig, WholeBodyController
 from g1_locomanip_env.env import G1LocoManipEnv
@@ -53,8 +53,9 @@ class _Recorder:
             imageio.mimwrite(self.path, self.frames, fps=self.fps)
 
 
-def standing_setup(*, seed: int = 0, solver: str = "proxsuite", video: Path | None = None,
-                   config: WbcConfig | None = None) -> tuple[G1LocoManipEnv, WholeBodyController, WbcLoop]:
+def standing_setup(
+    *, seed: int = 0, solver: str = "proxsuite", video: Path | None = None, config: WbcConfig | None = None
+) -> tuple[G1LocoManipEnv, WholeBodyController, WbcLoop]:
     """Env at the ``stand`` keyframe and a controller holding it: CoM, feet and pelvis at their start, posture =
     the stand pose, both feet in contact."""
     env = G1LocoManipEnv(render_mode="rgb_array" if video else None)
@@ -66,8 +67,17 @@ def standing_setup(*, seed: int = 0, solver: str = "proxsuite", video: Path | No
     return env, controller, WbcLoop(env.model, env.data, env.bridge, controller)
 
 
-def _shared(scenario: str, seed: int, solver: str, env: G1LocoManipEnv, loop: WbcLoop, wall_s: float,
-            success: bool, fell: bool, metrics: dict) -> dict:
+def _shared(
+    scenario: str,
+    seed: int,
+    solver: str,
+    env: G1LocoManipEnv,
+    loop: WbcLoop,
+    wall_s: float,
+    success: bool,
+    fell: bool,
+    metrics: dict,
+) -> dict:
     stats = loop.stats
     return {
         "scenario": scenario,
@@ -91,9 +101,18 @@ def _feet_positions(controller: WholeBodyController) -> np.ndarray:
     return np.array([robot.fk_frame(robot.q, controller.feet[f].frame).translation for f in FEET])
 
 
-def run_stand(*, seconds: float = 10.0, push_newtons: float = 0.0, push_seconds: float = 0.1, push_at: float = 2.0,
-              push_direction: str = "lateral", seed: int = 0, solver: str = "proxsuite", video: Path | None = None,
-              qp: QPConfig | None = None) -> dict:
+def run_stand(
+    *,
+    seconds: float = 10.0,
+    push_newtons: float = 0.0,
+    push_seconds: float = 0.1,
+    push_at: float = 2.0,
+    push_direction: str = "lateral",
+    seed: int = 0,
+    solver: str = "proxsuite",
+    video: Path | None = None,
+    qp: QPConfig | None = None,
+) -> dict:
     """Stand in double support; optionally push the pelvis with ``push_newtons`` for ``push_seconds``.
 
     ``recovery_time_s`` is measured from the push onset to the moment the CoM error falls below 1 cm for good;
@@ -150,15 +169,29 @@ def run_stand(*, seconds: float = 10.0, push_newtons: float = 0.0, push_seconds:
     else:
         recovery, recovered = None, not fell and not stepped
         success = recovered and com_err.max() < 0.005
-    metrics = {"com_error_max_m": float(com_err.max()), "recovered": bool(recovered), "recovery_time_s": recovery,
-               "stepped": bool(stepped), "push_newtons": push_newtons, "push_direction": push_direction,
-               "com_error_final_m": float(com_err[-1])}
+    metrics = {
+        "com_error_max_m": float(com_err.max()),
+        "recovered": bool(recovered),
+        "recovery_time_s": recovery,
+        "stepped": bool(stepped),
+        "push_newtons": push_newtons,
+        "push_direction": push_direction,
+        "com_error_final_m": float(com_err[-1]),
+    }
     return _shared("stand", seed, solver, env, loop, wall, success, fell, metrics)
 
 
-def run_reach(*, hand: str = "left", target_offset: ArrayLike = (0.0, 0.0, 0.0), seed: int = 0,
-              solver: str = "proxsuite", seconds: float = 4.0, reach_seconds: float = 1.5,
-              video: Path | None = None) -> dict:
+def run_reach(
+    *,
+    hand: str = "left",
+    target_offset: ArrayLike = (0.0, 0.0, 0.0),
+    seed: int = 0,
+    solver: str = "proxsuite",
+    seconds: float = 4.0,
+    reach_seconds: float = 1.5,
+    start_s: float = 0.0,
+    video: Path | None = None,
+) -> dict:
     """Reach with one hand, in double support, to its nominal position plus ``target_offset`` (pelvis frame, m).
 
     A whole-body IK gives one configuration with the hand at the target (feet and CoM xy kept, pelvis upright as
@@ -171,8 +204,17 @@ def run_reach(*, hand: str = "left", target_offset: ArrayLike = (0.0, 0.0, 0.0),
     offset = np.asarray(target_offset, dtype=float)
     if offset.shape != (3,) or not np.all(np.isfinite(offset)):
         raise ValueError(f"target_offset must be three finite numbers (m), got {target_offset}")
-    if not (math.isfinite(seconds) and seconds > reach_seconds > 0):
-        raise ValueError(f"need seconds > reach_seconds > 0, got {seconds}, {reach_seconds}")
+    if not (
+        math.isfinite(seconds)
+        and math.isfinite(start_s)
+        and start_s >= 0
+        and seconds > start_s + reach_seconds
+        and reach_seconds > 0
+    ):
+        raise ValueError(
+            f"need seconds > start_s + reach_seconds, start_s >= 0, reach_seconds > 0; got {seconds}, "
+            f"{start_s}, {reach_seconds}"
+        )
     env, controller, loop = standing_setup(seed=seed, solver=solver, video=video)
     recorder = _Recorder(env, video)
     task = controller.hands[f"{hand}_rubber_hand"]
@@ -195,7 +237,7 @@ def run_reach(*, hand: str = "left", target_offset: ArrayLike = (0.0, 0.0, 0.0),
     zero3 = np.zeros(3)
     t_wall = time.perf_counter()
     for k in range(n_ticks):
-        t = k * dt
+        t = k * dt - start_s  # stand still until start_s, then reach
         p, v, a = hand_path.sample(t)
         task.set_reference(pin.SE3(start.rotation, p), np.concatenate([v, zero3]), np.concatenate([a, zero3]))
         controller.com.set_reference(*com_path.sample(t))
@@ -213,6 +255,11 @@ def run_reach(*, hand: str = "left", target_offset: ArrayLike = (0.0, 0.0, 0.0),
     state = env.bridge.state(env.data)
     robot.update(state.q, state.v)
     hand_error = float(np.linalg.norm(robot.fk_frame(robot.q, task.frame).translation - target))
-    metrics = {"hand": hand, "target_offset_m": offset.tolist(), "hand_error_m": hand_error,
-               "com_error_max_m": com_err_max, "plan_hand_error_m": plan.hand_errors_m[task.frame]}
+    metrics = {
+        "hand": hand,
+        "target_offset_m": offset.tolist(),
+        "hand_error_m": hand_error,
+        "com_error_max_m": com_err_max,
+        "plan_hand_error_m": plan.hand_errors_m[task.frame],
+    }
     return _shared("reach", seed, solver, env, loop, wall, not fell and hand_error < 0.01, fell, metrics)

@@ -20,11 +20,13 @@ __all__ = ["WbcLoop"]
 
 
 class WbcLoop:
-    def __init__(self, model: mujoco.MjModel, data: mujoco.MjData, bridge: MujocoPinocchioBridge,
-                 controller: WholeBodyController) -> None:
+    def __init__(
+        self, model: mujoco.MjModel, data: mujoco.MjData, bridge: MujocoPinocchioBridge, controller: WholeBodyController
+    ) -> None:
         if abs(model.opt.timestep - controller.config.dt) > 1e-12:
-            raise ValueError(f"MuJoCo timestep {model.opt.timestep} s must equal the controller dt "
-                             f"{controller.config.dt} s")
+            raise ValueError(
+                f"MuJoCo timestep {model.opt.timestep} s must equal the controller dt {controller.config.dt} s"
+            )
         self.model, self.data, self.bridge, self.controller = model, data, bridge, controller
         self.stats = QPStats()
         self.last: WbcSolution | None = None

@@ -38,8 +38,14 @@ def _parser() -> argparse.ArgumentParser:
 
     reach = sub.add_parser("reach", help="reach with one hand to an offset from its nominal position")
     reach.add_argument("--hand", choices=["left", "right"], default="left")
-    reach.add_argument("--target-offset", type=float, nargs=3, default=[0.1, 0.05, 0.1], metavar=("DX", "DY", "DZ"),
-                       help="offset from the nominal hand position in the pelvis frame (m)")
+    reach.add_argument(
+        "--target-offset",
+        type=float,
+        nargs=3,
+        default=[0.1, 0.05, 0.1],
+        metavar=("DX", "DY", "DZ"),
+        help="offset from the nominal hand position in the pelvis frame (m)",
+    )
     reach.add_argument("--seconds", type=float, default=4.0)
     common(reach)
     return parser
@@ -49,12 +55,25 @@ def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     try:
         if args.scenario == "stand":
-            result = run_stand(seconds=args.seconds, push_newtons=args.push_newtons, push_seconds=args.push_seconds,
-                               push_at=args.push_at, push_direction=args.push_direction, seed=args.seed,
-                               solver=args.solver, video=args.video)
+            result = run_stand(
+                seconds=args.seconds,
+                push_newtons=args.push_newtons,
+                push_seconds=args.push_seconds,
+                push_at=args.push_at,
+                push_direction=args.push_direction,
+                seed=args.seed,
+                solver=args.solver,
+                video=args.video,
+            )
         else:
-            result = run_reach(hand=args.hand, target_offset=args.target_offset, seconds=args.seconds,
-                               seed=args.seed, solver=args.solver, video=args.video)
+            result = run_reach(
+                hand=args.hand,
+                target_offset=args.target_offset,
+                seconds=args.seconds,
+                seed=args.seed,
+                solver=args.solver,
+                video=args.video,
+            )
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

@@ -14,13 +14,15 @@ __all__ = ["CoMTask"]
 class CoMTask(Task):
     """Track a CoM position (m, world) with velocity and acceleration feed-forward."""
 
-    def __init__(self, *, kp: ArrayLike = 100.0, kd: ArrayLike | None = None, weight: ArrayLike = 1000.0,
-                 name: str = "com") -> None:
+    def __init__(
+        self, *, kp: ArrayLike = 100.0, kd: ArrayLike | None = None, weight: ArrayLike = 1000.0, name: str = "com"
+    ) -> None:
         super().__init__(name=name, dim=3, kp=kp, kd=kd, weight=weight)
         self.position_ref = np.zeros(3)
 
-    def set_reference(self, position: ArrayLike, velocity: ArrayLike | None = None,
-                      acceleration: ArrayLike | None = None) -> None:
+    def set_reference(
+        self, position: ArrayLike, velocity: ArrayLike | None = None, acceleration: ArrayLike | None = None
+    ) -> None:
         self.position_ref = self._vector("position", position, 3)
         self._set_feedforward(velocity, acceleration)
 

@@ -21,14 +21,22 @@ __all__ = ["FrameTask"]
 class FrameTask(Task):
     """Track the pose of frame ``frame`` (a ``pin.SE3`` reference) with twist/acceleration feed-forward."""
 
-    def __init__(self, frame: str, *, kp: ArrayLike = 100.0, kd: ArrayLike | None = None, weight: ArrayLike = 100.0,
-                 name: str | None = None) -> None:
+    def __init__(
+        self,
+        frame: str,
+        *,
+        kp: ArrayLike = 100.0,
+        kd: ArrayLike | None = None,
+        weight: ArrayLike = 100.0,
+        name: str | None = None,
+    ) -> None:
         super().__init__(name=name or frame, dim=6, kp=kp, kd=kd, weight=weight)
         self.frame = frame
         self.pose_ref = pin.SE3.Identity()
 
-    def set_reference(self, pose: pin.SE3, velocity: ArrayLike | None = None,
-                      acceleration: ArrayLike | None = None) -> None:
+    def set_reference(
+        self, pose: pin.SE3, velocity: ArrayLike | None = None, acceleration: ArrayLike | None = None
+    ) -> None:
         """Pose in the world; velocity ``[p_dot; omega]`` and acceleration in world axes (6,)."""
         if not isinstance(pose, pin.SE3):
             raise ValueError(f"{self.name}: reference pose must be a pinocchio.SE3, got {type(pose).__name__}")

@@ -15,14 +15,25 @@ __all__ = ["OrientationTask"]
 class OrientationTask(Task):
     """Track a world orientation (3x3 rotation) of ``frame`` with angular velocity/acceleration feed-forward."""
 
-    def __init__(self, frame: str, *, kp: ArrayLike = 100.0, kd: ArrayLike | None = None, weight: ArrayLike = 10.0,
-                 name: str | None = None) -> None:
+    def __init__(
+        self,
+        frame: str,
+        *,
+        kp: ArrayLike = 100.0,
+        kd: ArrayLike | None = None,
+        weight: ArrayLike = 10.0,
+        name: str | None = None,
+    ) -> None:
         super().__init__(name=name or f"{frame}_orientation", dim=3, kp=kp, kd=kd, weight=weight)
         self.frame = frame
         self.rotation_ref = np.eye(3)
 
-    def set_reference(self, rotation: NDArray[np.float64], angular_velocity: ArrayLike | None = None,
-                      angular_acceleration: ArrayLike | None = None) -> None:
+    def set_reference(
+        self,
+        rotation: NDArray[np.float64],
+        angular_velocity: ArrayLike | None = None,
+        angular_acceleration: ArrayLike | None = None,
+    ) -> None:
         R = np.array(rotation, dtype=float)
         if R.shape != (3, 3) or not np.all(np.isfinite(R)) or not np.allclose(R.T @ R, np.eye(3), atol=1e-6):
             raise ValueError(f"{self.name}: reference must be a 3x3 rotation matrix")

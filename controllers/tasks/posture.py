@@ -14,14 +14,22 @@ __all__ = ["PostureTask"]
 class PostureTask(Task):
     """Regularise the joint configuration towards ``q_ref`` (na,): keeps the null space from drifting."""
 
-    def __init__(self, na: int, *, kp: ArrayLike = 20.0, kd: ArrayLike | None = None, weight: ArrayLike = 1.0,
-                 name: str = "posture") -> None:
+    def __init__(
+        self,
+        na: int,
+        *,
+        kp: ArrayLike = 20.0,
+        kd: ArrayLike | None = None,
+        weight: ArrayLike = 1.0,
+        name: str = "posture",
+    ) -> None:
         super().__init__(name=name, dim=na, kp=kp, kd=kd, weight=weight)
         self.joints_ref = np.zeros(na)
         self._drift = np.zeros(na)
 
-    def set_reference(self, joints: ArrayLike, velocity: ArrayLike | None = None,
-                      acceleration: ArrayLike | None = None) -> None:
+    def set_reference(
+        self, joints: ArrayLike, velocity: ArrayLike | None = None, acceleration: ArrayLike | None = None
+    ) -> None:
         self.joints_ref = self._vector("joints", joints, self.dim)
         self._set_feedforward(velocity, acceleration)
 

@@ -1,0 +1,58 @@
+"""Benchmark the whole-body QP backends on the same closed-loop stand-and-reach episode, in one run.
+
+    python scripts/benchmark_wbc.py [--json out.json] [--seconds 4.0] [--solvers proxsuite osqp]
+
+The episode: stand 1 s, then reach with the left hand 10 cm forward, 5 cm out, 10 cm up (pelvis frame) in 1.5 s
+and hold. Prints solve and tick times (median / p99 / max), iterations, failures and constraint violations per
+solver, and the ratios of each solver's times to proxsuite's. Times from one run on a shared machine: compare
+ratios, not absolute numbers across runs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from controllers.solvers import SOLVERS
+from g1_locomanip_env.scenarios import run_reach
+
+EPISODE = {"hand": "left", "target_offset": (0.10, 0.05, 0.10), "start_s": 1.0, "reach_seconds": 1.5}
+COLUMNS = ("solve_ms_median", "solve_ms_p99", "solve_ms_max", "tick_ms_median", "tick_ms_p99", "iterations_max",
+           "failures")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--json", type=Path)
+    parser.add_argument("--seconds", type=float, default=4.0)
+    parser.add_argument("--solvers", nargs="+", choices=list(SOLVERS), default=list(SOLVERS))
+    args = parser.parse_args()
+
+    results = {}
+    for solver in args.solvers:
+        r = run_reach(solver=solver, seconds=args.seconds, **EPISODE)
+        results[solver] = {**r["qp"], "eom_residual_max": r["eom_residual_max"],
+                           "friction_violation_max_n": r["friction_violation_max_n"],
+                           "torque_limit_violation_max_nm": r["torque_limit_violation_max_nm"],
+                           "hand_error_m": r["metrics"]["hand_error_m"], "success": r["success"], "fell": r["fell"],
+                           "sim_time_s": r["sim_time_s"], "wall_time_s": r["wall_time_s"]}
+    base = results.get("proxsuite") or next(iter(results.values()))
+    ratios = {s: {k: v[k] / base[k] for k in ("solve_ms_median", "solve_ms_p99", "tick_ms_median") if base[k] > 0}
+              for s, v in results.items()}
+
+    header = f"{'solver':10s} " + " ".join(f"{c:>16s}" for c in COLUMNS) + f" {'eom_res_max':>12s} {'fric_viol_N':>12s}"
+    print(header)
+    for solver, r in results.items():
+        print(f"{solver:10s} " + " ".join(f"{r[c]:16.4g}" for c in COLUMNS)
+              + f" {r['eom_residual_max']:12.2e} {r['friction_violation_max_n']:12.2e}")
+    for solver, ratio in ratios.items():
+        print(f"{solver} / proxsuite: " + ", ".join(f"{k} x{v:.2f}" for k, v in ratio.items()))
+    out = {"episode": {**EPISODE, "seconds": args.seconds}, "solvers": results, "ratios_to_proxsuite": ratios}
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(out, indent=2) + "\n")
+
+
+if __name__ == "__main__":
+    main()

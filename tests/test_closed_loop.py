@@ -1,0 +1,62 @@
+"""Closed loop on MuJoCo physics: the QP every 2 ms keeps the G1 standing, reaches, recovers from a push."""
+
+import numpy as np
+import pytest
+
+from controllers.ik import whole_body_ik
+from g1_locomanip_env.scenarios import run_reach, run_stand, standing_setup
+
+
+def _clean(result):
+    assert not result["fell"]
+    assert result["qp"]["failures"] == 0
+    assert result["eom_residual_max"] < 1e-6
+    assert result["friction_violation_max_n"] < 1e-6
+    assert result["torque_limit_violation_max_nm"] < 1e-6
+
+
+def test_stands_two_seconds():
+    r = run_stand(seconds=2.0)
+    _clean(r)
+    assert r["success"] and not r["metrics"]["stepped"]
+    assert r["metrics"]["com_error_max_m"] < 0.005
+    assert r["control_hz"] == pytest.approx(500.0)
+    assert r["qp"]["ticks"] == 1000
+
+
+def test_reaches_within_a_centimetre():
+    r = run_reach(hand="left", target_offset=(0.12, 0.05, -0.10), seconds=3.0)
+    _clean(r)
+    assert r["metrics"]["hand_error_m"] < 0.01 and r["success"]
+
+
+def test_recovers_from_a_lateral_push():
+    r = run_stand(seconds=3.0, push_newtons=40.0, push_seconds=0.1, push_at=0.5, push_direction="lateral")
+    _clean(r)
+    m = r["metrics"]
+    assert m["recovered"] and not m["stepped"]
+    assert 0.0 <= m["recovery_time_s"] <= 2.0
+    assert m["com_error_final_m"] < 0.01
+
+
+def test_bad_scenario_arguments():
+    with pytest.raises(ValueError, match="push_direction"):
+        run_stand(seconds=1.0, push_direction="up")
+    with pytest.raises(ValueError, match="hand"):
+        run_reach(hand="middle")
+    with pytest.raises(ValueError, match="target_offset"):
+        run_reach(target_offset=(0.1, np.nan, 0.0))
+
+
+def test_whole_body_ik_reaches_and_keeps_feet():
+    env, ctrl, _ = standing_setup()
+    robot = ctrl.robot
+    q0 = robot.q.copy()
+    feet0 = [robot.fk_frame(q0, f).translation for f in ("left_sole", "right_sole")]
+    target = robot.fk_frame(q0, "left_rubber_hand").translation + np.array([0.15, 0.1, -0.15])
+    plan = whole_body_ik(robot, q0, {"left_rubber_hand": target})
+    assert plan.hand_errors_m["left_rubber_hand"] < 2e-3
+    for f, p0 in zip(("left_sole", "right_sole"), feet0, strict=True):
+        np.testing.assert_allclose(robot.fk_frame(plan.q, f).translation, p0, atol=1e-3)
+    np.testing.assert_allclose(plan.com[:2], robot.com(q0)[:2], atol=2e-3)
+    assert np.all(plan.q[7:] >= robot.q_lower) and np.all(plan.q[7:] <= robot.q_upper)

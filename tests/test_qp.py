@@ -1,0 +1,147 @@
+"""The whole-body QP: physics of its solution at rest, contact switching, backends, the fallback path."""
+
+import numpy as np
+import pytest
+
+from controllers.contacts import ContactConfig, FootContacts
+from controllers.qp import QPConfig
+from controllers.solvers import RawSolution
+from controllers.state import RobotState
+from controllers.wbc import WbcConfig, WholeBodyController
+
+
+@pytest.fixture()
+def standing(env):
+    """Controller holding the stand keyframe (zero velocity)."""
+    env.reset(seed=0)
+    state = env.bridge.state(env.data)
+    ctrl = WholeBodyController(env.robot, WbcConfig())
+    ctrl.hold_current(state)
+    return ctrl, RobotState(q=state.q, v=np.zeros_like(state.v))
+
+
+def _check_physics(ctrl, sol, state):
+    robot = ctrl.robot
+    robot.update(state.q, state.v)
+    Jc = ctrl.contacts.jacobian(robot, np.zeros((3 * ctrl.contacts.n_points, robot.nv)))
+    residual = robot.data.M @ sol.qdd + robot.data.nle - robot.S.T @ sol.tau - Jc.T @ sol.f_contacts.ravel()
+    assert np.abs(residual).max() < 1e-6
+    assert sol.eom_residual < 1e-6
+    assert np.all(np.abs(sol.tau) <= robot.tau_max + 1e-9)
+    f = sol.f_contacts
+    mu = ctrl.contacts.config.mu
+    active = sol.contact_mask
+    assert np.all(np.hypot(f[active, 0], f[active, 1]) <= mu * f[active, 2] + 1e-6)
+    assert np.all(f[active, 2] >= ctrl.contacts.config.fz_min_n - 1e-6)
+    np.testing.assert_allclose(f[~active], 0.0, atol=1e-6)
+
+
+def test_qp_at_rest_supports_the_weight(standing):
+    ctrl, state = standing
+    sol = ctrl.compute(state)
+    assert sol.status == "PROXQP_SOLVED" and sol.fallback is None
+    _check_physics(ctrl, sol, state)
+    weight = ctrl.robot.total_mass * 9.81
+    # at rest with every reference at the current state: no acceleration wanted, the feet carry m g
+    assert np.abs(sol.qdd).max() < 0.05
+    assert sol.f_contacts[:, 2].sum() == pytest.approx(weight, rel=5e-3)
+    assert sol.friction_violation_n < 1e-6 and sol.torque_violation_nm == 0.0
+
+
+def test_single_stance_keeps_dimensions_and_zeroes_swing_forces(standing):
+    ctrl, state = standing
+    n = ctrl.qp.n
+    ctrl.set_stance(left=True, right=False)
+    sol = ctrl.compute(state)
+    assert ctrl.qp.n == n and sol.fallback is None
+    np.testing.assert_allclose(sol.f_contacts[4:], 0.0, atol=1e-6)
+    assert sol.f_contacts[:4, 2].sum() > 0.5 * ctrl.robot.total_mass * 9.81
+    _check_physics(ctrl, sol, state)
+    with pytest.raises(ValueError, match="at least one foot"):
+        ctrl.set_stance(False, False)
+
+
+def test_osqp_agrees_with_proxsuite(standing, env):
+    ctrl, state = standing
+    sol_prox = ctrl.compute(state)
+    osqp_ctrl = WholeBodyController(env.robot, WbcConfig(qp=QPConfig(solver="osqp")))
+    osqp_ctrl.hold_current(state)
+    sol_osqp = osqp_ctrl.compute(state)
+    assert sol_osqp.fallback is None
+    _check_physics(osqp_ctrl, sol_osqp, state)
+    np.testing.assert_allclose(sol_osqp.tau, sol_prox.tau, atol=1e-2)
+    np.testing.assert_allclose(sol_osqp.f_contacts, sol_prox.f_contacts, atol=1e-2)
+
+
+class _FailingSolver:
+    """Wraps a real backend; the first ``fail_warm`` warm and ``fail_cold`` cold solves report failure."""
+
+    def __init__(self, inner, *, fail_warm=0, fail_cold=0, nan=False):
+        self.inner, self.fail_warm, self.fail_cold, self.nan = inner, fail_warm, fail_cold, nan
+        self.calls = []
+
+    def solve(self, problem, *, warm=True):
+        self.calls.append(warm)
+        raw = self.inner.solve(problem, warm=warm)
+        if warm and self.fail_warm > 0:
+            self.fail_warm -= 1
+            if self.nan:  # the backend says solved, but the numbers are garbage
+                return RawSolution(x=np.full_like(raw.x, np.nan), ok=True, status=raw.status, iterations=1)
+            return RawSolution(x=raw.x, ok=False, status="PROXQP_PRIMAL_INFEASIBLE", iterations=raw.iterations)
+        if not warm and self.fail_cold > 0:
+            self.fail_cold -= 1
+            return RawSolution(x=None, ok=False, status="PROXQP_MAX_ITER_REACHED", iterations=200)
+        return raw
+
+    def reset(self):
+        self.inner.reset()
+
+
+@pytest.mark.parametrize("nan", [False, True])
+def test_failed_warm_solve_falls_back_to_cold_resolve(standing, nan):
+    ctrl, state = standing
+    good = ctrl.compute(state)
+    ctrl.qp.solver = _FailingSolver(ctrl.qp.solver, fail_warm=1, nan=nan)
+    sol = ctrl.compute(state)
+    assert sol.fallback == "cold_resolve" and sol.failed
+    assert ctrl.qp.solver.calls == [True, False]
+    np.testing.assert_allclose(sol.tau, good.tau, atol=1e-6)
+    _check_physics(ctrl, sol, state)
+
+
+def test_failed_cold_resolve_holds_last_torques(standing):
+    ctrl, state = standing
+    good = ctrl.compute(state)
+    ctrl.qp.solver = _FailingSolver(ctrl.qp.solver, fail_warm=1, fail_cold=1, nan=True)
+    sol = ctrl.compute(state)
+    assert sol.fallback == "hold_last_tau"
+    np.testing.assert_array_equal(sol.tau, good.tau)
+    assert np.all(np.isfinite(sol.tau)) and np.all(np.abs(sol.tau) <= ctrl.robot.tau_max)
+    # the next tick solves normally again
+    assert ctrl.compute(state).fallback is None
+
+
+def test_hold_before_any_good_solve_is_zero_torque(standing):
+    ctrl, state = standing
+    ctrl.qp.reset()
+    ctrl.qp.solver = _FailingSolver(ctrl.qp.solver, fail_warm=1, fail_cold=1)
+    sol = ctrl.compute(state)
+    assert sol.fallback == "hold_last_tau"
+    np.testing.assert_array_equal(sol.tau, 0.0)
+
+
+def test_friction_pyramid_is_inside_the_cone():
+    contacts = FootContacts(ContactConfig(mu=0.5, n_faces=8))
+    # every vertex direction of the pyramid at fz = 1 lies inside the circle of radius mu
+    F = contacts.pyramid
+    assert F.shape == (8, 3)
+    angles = np.linspace(0, 2 * np.pi, 721)
+    for a in angles:
+        d = np.array([np.cos(a), np.sin(a)])
+        # largest tangential force in direction d allowed by the pyramid
+        scale = min(-F[k, 2] / (F[k, :2] @ d) for k in range(8) if F[k, :2] @ d > 1e-12)
+        assert scale <= 0.5 + 1e-12
+    with pytest.raises(ValueError, match="n_faces"):
+        ContactConfig(n_faces=3)
+    with pytest.raises(ValueError, match="mu"):
+        ContactConfig(mu=0.0)

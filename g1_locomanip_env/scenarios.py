@@ -36,7 +36,7 @@ RECOVERY_TOLERANCE_M = 0.01
 class _Recorder:
     """Collects rendered frames at ``fps`` and writes an mp4."""
 
-    def __init__(self, env: G1LocoManipEnv, path: Path | None, fps: int = 50) -> None:
+    def __init__(self, env: G1LocoManipEnv, path: Path | None, fps: int = 25) -> None:
         self.env, self.path, self.frames = env, path, []
         self.every = max(1, round(1.0 / (fps * env.model.opt.timestep)))
         self.fps = fps

@@ -12,7 +12,7 @@
   <visual>
     <headlight diffuse="0.6 0.6 0.6" ambient="0.3 0.3 0.3" specular="0 0 0"/>
     <global offwidth="1280" offheight="720" azimuth="150" elevation="-20"/>
-    <quality shadowsize="4096"/>
+    <quality shadowsize="2048"/>
   </visual>
   <asset>
     <texture name="skybox" type="skybox" builtin="gradient" rgb1="0.3 0.5 0.7" rgb2="0 0 0" width="512" height="3072"/>

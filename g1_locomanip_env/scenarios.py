@@ -16,15 +16,18 @@ import numpy as np
 import pinocchio as pin
 from numpy.typing import ArrayLike
 
+from controllers.gait import GaitConfig, Pose2D, midpoint
 from controllers.ik import whole_body_ik
+from controllers.locomotion import GaitTracker, sole_pose4
 from controllers.qp import QPConfig
-from controllers.robot_description import FEET
+from controllers.robot_description import FEET, HANDS
 from controllers.trajectory import QuinticSegment, SO3Path
 from controllers.wbc import WbcConfig, WholeBodyController
 from g1_locomanip_env.env import G1LocoManipEnv
+from g1_locomanip_env.measure import read_foot_contacts
 from g1_locomanip_env.wbc_loop import WbcLoop
 
-__all__ = ["PUSH_DIRECTIONS", "run_reach", "run_stand", "standing_setup"]
+__all__ = ["PUSH_DIRECTIONS", "WALK_DIRECTIONS", "run_reach", "run_stand", "run_walk", "standing_setup"]
 
 PUSH_DIRECTIONS = {"lateral": np.array([0.0, 1.0, 0.0]), "sagittal": np.array([1.0, 0.0, 0.0])}
 #: A stance foot that moves more than this (m) from where it started has stepped.
@@ -263,3 +266,90 @@ def run_reach(
         "plan_hand_error_m": plan.hand_errors_m[task.frame],
     }
     return _shared("reach", seed, solver, env, loop, wall, not fell and hand_error < 0.01, fell, metrics)
+
+
+WALK_DIRECTIONS = {"forward": (1.0, 0.0), "backward": (-1.0, 0.0), "left": (0.0, 1.0), "right": (0.0, -1.0)}
+
+
+def run_walk(*, distance: float = 1.0, direction: str = "forward", turn_deg: float = 0.0,
+             step_length: float | None = None, seed: int = 0, solver: str = "proxsuite", video: Path | None = None,
+             settle_s: float = 1.0, gait: GaitConfig | None = None) -> dict:
+    """Walk ``distance`` m in ``direction`` (in the start frame) while turning ``turn_deg``, stop in double
+    support and settle for ``settle_s``. ``step_length`` (m per step) sets the limit for the chosen direction.
+
+    ZMP is measured from MuJoCo's foot-floor contact forces (centre of pressure) against the hull of the soles
+    of the feet touching the floor.
+    """
+    if direction not in WALK_DIRECTIONS:
+        raise ValueError(f"direction must be one of {list(WALK_DIRECTIONS)}, got {direction!r}")
+    for name, value in (("distance", distance), ("turn_deg", turn_deg), ("settle_s", settle_s)):
+        if not math.isfinite(value):
+            raise ValueError(f"{name} must be finite, got {value}")
+    if distance < 0 or settle_s < 0:
+        raise ValueError("distance and settle_s must be >= 0")
+    env, controller, loop = standing_setup(seed=seed, solver=solver, video=video)
+    dt = env.model.opt.timestep
+    gait = gait or GaitConfig(dt=dt)
+    if step_length is not None:
+        if not (math.isfinite(step_length) and step_length > 0):
+            raise ValueError(f"step_length must be finite and > 0, got {step_length}")
+        field = {"forward": "step_length", "backward": "back_step_length"}.get(direction, "side_step_length")
+        gait = replace(gait, footsteps=replace(gait.footsteps, **{field: step_length}))
+    tracker = GaitTracker(controller, gait)
+    recorder = _Recorder(env, video)
+    robot = controller.robot
+    start = midpoint(*(Pose2D(p[0], p[1], p[3]) for p in (sole_pose4(controller, s) for s in ("left", "right"))))
+    ux, uy = WALK_DIRECTIONS[direction]
+    goal = start.compose(distance * ux, distance * uy, math.radians(turn_deg))
+    pattern = tracker.start(0.0, goal)
+    hands0 = _hands_in_pelvis(robot)
+    n_ticks = round((pattern.t_end + settle_s) / dt)
+    fell = False
+    arm_drift = com_err_max = 0.0
+    zmp_margin = math.inf
+    t_wall = time.perf_counter()
+    k = 0
+    for k in range(n_ticks):
+        t = k * dt
+        sample = tracker.update(t)
+        loop.tick()
+        com_err_max = max(com_err_max, float(np.linalg.norm(robot.com(robot.q) - sample.com)))
+        arm_drift = max(arm_drift, float(np.max(np.linalg.norm(_hands_in_pelvis(robot) - hands0, axis=1))))
+        reading = read_foot_contacts(env.model, env.data, env.handles)
+        if reading.margin_m is not None:
+            zmp_margin = min(zmp_margin, reading.margin_m)
+        recorder.maybe_capture(k)
+        env.step_physics()
+        if env.fallen():
+            fell = True
+            break
+    wall = time.perf_counter() - t_wall
+    recorder.write()
+    state = env.bridge.state(env.data)
+    robot.update(state.q, state.v)
+    end = midpoint(*(Pose2D(p[0], p[1], p[3]) for p in (sole_pose4(controller, s) for s in ("left", "right"))))
+    sample = tracker.pattern.sample(k * dt)
+    final_error = float(np.hypot(end.x - goal.x, end.y - goal.y))
+    yaw_error = math.degrees(abs(math.atan2(math.sin(end.yaw - goal.yaw), math.cos(end.yaw - goal.yaw))))
+    walk_time = max(pattern.t_end - gait.initial_double_support_s - gait.final_double_support_s, 1e-9)
+    metrics = {
+        "steps_taken": sample.step_index,
+        "steps_planned": pattern.n_steps,
+        "distance_m": float(np.hypot(end.x - start.x, end.y - start.y)),
+        "final_pose_error_m": final_error,
+        "final_yaw_error_deg": yaw_error,
+        "average_speed_mps": float(np.hypot(end.x - start.x, end.y - start.y)) / walk_time,
+        "arm_drift_max_m": arm_drift,
+        "zmp_margin_min_m": None if math.isinf(zmp_margin) else zmp_margin,
+        "com_tracking_error_max_m": com_err_max,
+        "direction": direction,
+        "turn_deg": turn_deg,
+    }
+    success = (not fell and sample.step_index == pattern.n_steps and final_error < 0.05 and yaw_error < 5.0
+               and zmp_margin > 0)
+    return _shared("walk", seed, solver, env, loop, wall, success, fell, metrics)
+
+
+def _hands_in_pelvis(robot) -> np.ndarray:
+    T = robot.fk_frame(robot.q, "pelvis")
+    return np.array([T.actInv(robot.fk_frame(robot.q, h)).translation for h in HANDS])

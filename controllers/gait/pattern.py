@@ -1,0 +1,252 @@
+"""Walking pattern: footsteps -> timed contact phases -> ZMP reference -> CoM by preview control, swing feet.
+
+Timeline of a walk of n footsteps:
+
+    initial DS (ZMP: start -> first stance sole) | SS_1 | DS | SS_2 | DS | ... | SS_n | final DS (ZMP -> midpoint)
+
+In single support the ZMP reference sits at the stance sole's centre; in double support it moves between the
+two soles with a minimum-jerk blend. The CoM reference (xy) comes from :class:`PreviewController` over the whole
+reference (its horizon sees the next 1.6 s); the CoM height is held. :meth:`WalkingPattern.sample` gives, per
+control tick, the CoM reference, the stance flags for the QP's contacts and each foot's reference.
+
+A new goal while walking (:meth:`WalkingPattern.replan`) is taken at the next step boundary (the next
+touchdown, or now if in double support): the footsteps until then are kept, and a new pattern continues from the
+planned state there.
+"""
+
+from __future__ import annotations
+
+import bisect
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from controllers.gait.footsteps import Footstep, FootstepConfig, Pose2D, plan_footsteps
+from controllers.gait.preview import PreviewController
+from controllers.gait.swing import SwingTrajectory
+
+__all__ = ["FootState", "GaitConfig", "GaitSample", "WalkingPattern"]
+
+
+@dataclass(frozen=True, kw_only=True)
+class GaitConfig:
+    footsteps: FootstepConfig = field(default_factory=FootstepConfig)
+    single_support_s: float = 0.5
+    double_support_s: float = 0.2
+    initial_double_support_s: float = 0.8
+    final_double_support_s: float = 1.0
+    clearance_m: float = 0.05
+    preview_horizon_s: float = 1.6
+    dt: float = 0.002
+
+    def __post_init__(self) -> None:
+        for name in ("single_support_s", "double_support_s", "initial_double_support_s", "final_double_support_s",
+                     "preview_horizon_s", "dt"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"GaitConfig.{name} must be finite and > 0, got {value}")
+        if not (math.isfinite(self.clearance_m) and self.clearance_m >= 0):
+            raise ValueError(f"GaitConfig.clearance_m must be finite and >= 0, got {self.clearance_m}")
+
+
+@dataclass(frozen=True, slots=True)
+class FootState:
+    """A sole's reference: ``pose`` [x, y, z, yaw], its rate and second derivative (world axes)."""
+
+    pose: NDArray[np.float64]
+    vel: NDArray[np.float64]
+    acc: NDArray[np.float64]
+    in_contact: bool
+
+
+@dataclass(frozen=True, slots=True)
+class GaitSample:
+    t: float
+    com: NDArray[np.float64]  # (3,)
+    com_vel: NDArray[np.float64]
+    com_acc: NDArray[np.float64]
+    zmp_ref: NDArray[np.float64]  # (2,)
+    feet: dict[str, FootState]  # "left", "right"
+    phase: str  # "double", "single" or "done"
+    step_index: int  # footsteps completed (touched down)
+
+    @property
+    def stance(self) -> tuple[bool, bool]:
+        return self.feet["left"].in_contact, self.feet["right"].in_contact
+
+
+@dataclass(frozen=True, slots=True)
+class _Step:
+    footstep: Footstep
+    t_liftoff: float
+    t_touchdown: float
+    swing: SwingTrajectory
+
+
+def _blend(s: float) -> float:
+    s = min(max(s, 0.0), 1.0)
+    return s**3 * (10 - 15 * s + 6 * s**2)
+
+
+class WalkingPattern:
+    """A planned walk from the present stance to ``goal`` (the feet midpoint's target pose).
+
+    Args:
+        left, right: present soles, ``[x, y, z, yaw]``.
+        com: present CoM (3,); its height is the pendulum height.
+        goal: target midpoint pose.
+        com_vel: present CoM velocity (continuing a walk); ``zmp0``: present ZMP reference (default: under the CoM).
+        first: force the first swing foot. ``t0``: start time of the pattern. ``initial_ds``: override the first
+        double-support duration (a replan uses the normal one).
+    """
+
+    def __init__(self, config: GaitConfig, left: NDArray[np.float64], right: NDArray[np.float64],
+                 com: NDArray[np.float64], goal: Pose2D, *, com_vel: NDArray[np.float64] | None = None,
+                 com_acc: NDArray[np.float64] | None = None, zmp0: NDArray[np.float64] | None = None, first: str | None = None, t0: float = 0.0,
+                 initial_ds: float | None = None, preview: PreviewController | None = None,
+                 steps_before: int = 0) -> None:
+        self.config = cfg = config
+        self.goal = goal
+        self.t0 = t0
+        self.steps_before = steps_before
+        self.com_height = float(com[2])
+        feet = {"left": np.asarray(left, dtype=float).copy(), "right": np.asarray(right, dtype=float).copy()}
+        self.start_feet = {k: v.copy() for k, v in feet.items()}
+        self.footsteps = plan_footsteps(Pose2D(feet["left"][0], feet["left"][1], feet["left"][3]),
+                                        Pose2D(feet["right"][0], feet["right"][1], feet["right"][3]), goal,
+                                        cfg.footsteps, first=first)
+        self.preview = preview or PreviewController(dt=cfg.dt, com_height_m=self.com_height,
+                                                    horizon_s=cfg.preview_horizon_s)
+
+        # timeline
+        t = t0 + (cfg.initial_double_support_s if initial_ds is None else initial_ds)
+        self.steps: list[_Step] = []
+        z_floor = {k: v[2] for k, v in feet.items()}
+        for fs in self.footsteps:
+            start = feet[fs.side].copy()
+            end = np.array([fs.pose.x, fs.pose.y, z_floor[fs.side], fs.pose.yaw])
+            swing = SwingTrajectory(start, end, cfg.single_support_s, cfg.clearance_m)
+            self.steps.append(_Step(fs, t, t + cfg.single_support_s, swing))
+            feet[fs.side] = swing.end.copy()
+            t += cfg.single_support_s + cfg.double_support_s
+        if self.steps:
+            t -= cfg.double_support_s
+        self.final_feet = feet
+        self._by_side = {side: [st for st in self.steps if st.footstep.side == side] for side in ("left", "right")}
+        self._liftoffs = {side: [st.t_liftoff for st in steps] for side, steps in self._by_side.items()}
+        self._touchdowns = [st.t_touchdown for st in self.steps]
+        self.t_end = t + cfg.final_double_support_s  # after this: standing at the goal
+
+        # ZMP reference at every tick, then the CoM by preview control
+        n = max(1, math.ceil((self.t_end - t0) / cfg.dt)) + 1
+        self._times = t0 + cfg.dt * np.arange(n)
+        zmp_start = np.asarray(com[:2] if zmp0 is None else zmp0, dtype=float)
+        self._zmp_ref = np.array([self._zmp_at(tk, zmp_start) for tk in self._times])
+        self._com = self.preview.track(self._zmp_ref, np.asarray(com[:2], dtype=float),
+                                       None if com_vel is None else np.asarray(com_vel[:2], dtype=float),
+                                       None if com_acc is None else np.asarray(com_acc[:2], dtype=float))
+
+    # ------------------------------------------------------------------ reference construction
+    def _stance_sole(self, i: int) -> NDArray[np.float64]:
+        """Centre (xy) of the sole that stands during step i."""
+        side = "right" if self.steps[i].footstep.side == "left" else "left"
+        for j in range(i - 1, -1, -1):
+            if self.steps[j].footstep.side == side:
+                return self.steps[j].swing.end[:2]
+        return self.start_feet[side][:2]
+
+    def _zmp_at(self, t: float, zmp_start: NDArray[np.float64]) -> NDArray[np.float64]:
+        cfg = self.config
+        if not self.steps:
+            mid = 0.5 * (self.final_feet["left"][:2] + self.final_feet["right"][:2])
+            return zmp_start + _blend((t - self.t0) / cfg.final_double_support_s) * (mid - zmp_start)
+        first = self.steps[0]
+        if t < first.t_liftoff:  # initial double support: move onto the first stance foot
+            return zmp_start + _blend((t - self.t0) / (first.t_liftoff - self.t0)) * (self._stance_sole(0) - zmp_start)
+        for i, step in enumerate(self.steps):
+            if t < step.t_touchdown:
+                return self._stance_sole(i)
+            if i + 1 < len(self.steps) and t < self.steps[i + 1].t_liftoff:
+                a, b = self._stance_sole(i), self._stance_sole(i + 1)
+                return a + _blend((t - step.t_touchdown) / self.config.double_support_s) * (b - a)
+        last = self.steps[-1]
+        a = self._stance_sole(len(self.steps) - 1)
+        mid = 0.5 * (self.final_feet["left"][:2] + self.final_feet["right"][:2])
+        return a + _blend((t - last.t_touchdown) / cfg.final_double_support_s) * (mid - a)
+
+    # ------------------------------------------------------------------ queries
+    @property
+    def n_steps(self) -> int:
+        return len(self.steps)
+
+    @property
+    def zmp_reference(self) -> NDArray[np.float64]:
+        return self._zmp_ref
+
+    @property
+    def times(self) -> NDArray[np.float64]:
+        return self._times
+
+    @property
+    def com_plan(self):
+        return self._com
+
+    def done(self, t: float) -> bool:
+        return t >= self.t_end
+
+    def sample(self, t: float) -> GaitSample:
+        """References at time ``t`` (clamped to the pattern)."""
+        k = int(round((min(max(t, self.t0), self._times[-1]) - self.t0) / self.config.dt))
+        k = min(k, len(self._times) - 1)
+        feet, phase = {}, "double"
+        for side in ("left", "right"):
+            steps = self._by_side[side]
+            i = bisect.bisect_right(self._liftoffs[side], t) - 1  # last step of this foot lifted off by t
+            if i < 0:
+                feet[side] = FootState(self.start_feet[side].copy(), np.zeros(4), np.zeros(4), True)
+            elif t >= steps[i].t_touchdown:
+                feet[side] = FootState(steps[i].swing.end.copy(), np.zeros(4), np.zeros(4), True)
+            else:
+                pose, vel, acc = steps[i].swing.sample(t - steps[i].t_liftoff)
+                feet[side] = FootState(pose, vel, acc, False)
+        completed = bisect.bisect_right(self._touchdowns, t)
+        if not (feet["left"].in_contact and feet["right"].in_contact):
+            phase = "single"
+        elif self.done(t):
+            phase = "done"
+        c = self._com
+        zero = np.zeros(1)
+        return GaitSample(
+            t=t,
+            com=np.concatenate([c.com[k], [self.com_height]]),
+            com_vel=np.concatenate([c.com_vel[k], zero]),
+            com_acc=np.concatenate([c.com_acc[k], zero]),
+            zmp_ref=self._zmp_ref[k].copy(),
+            feet=feet,
+            phase=phase,
+            step_index=self.steps_before + completed,
+        )
+
+    def next_boundary(self, t: float) -> float:
+        """The next step boundary at or after ``t``: the coming touchdown if a foot swings, else ``t``."""
+        for step in self.steps:
+            if step.t_liftoff <= t < step.t_touchdown:
+                return step.t_touchdown
+        return t
+
+    def replan(self, t: float, goal: Pose2D) -> WalkingPattern:
+        """A pattern to ``goal`` that follows this one until the next step boundary and continues from there."""
+        tb = self.next_boundary(t)
+        s = self.sample(tb)
+        k = min(int(round((tb - self.t0) / self.config.dt)), len(self._times) - 1)
+        landed = [st for st in self.steps if st.t_touchdown <= tb]
+        first = None
+        if landed:  # keep alternating: the foot that stood during the last step swings next
+            first = "right" if landed[-1].footstep.side == "left" else "left"
+        return WalkingPattern(self.config, s.feet["left"].pose, s.feet["right"].pose,
+                              np.concatenate([self._com.com[k], [self.com_height]]), goal,
+                              com_vel=self._com.com_vel[k], com_acc=self._com.com_acc[k], zmp0=self._zmp_ref[k], first=first, t0=tb,
+                              initial_ds=self.config.double_support_s if landed else None, preview=self.preview,
+                              steps_before=self.steps_before + len(landed))

@@ -1,0 +1,80 @@
+"""Drives the whole-body controller from a walking pattern: CoM, feet, stance, pelvis yaw, per tick.
+
+The stance foot holds its planned footprint; the swing foot tracks its trajectory with its task weight scaled up
+(``swing_weight_scale``) and its contact forces bounded to zero; the CoM follows the preview-control reference;
+the pelvis stays upright with the feet's mean yaw. A new goal is taken at the next step boundary.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+from numpy.typing import NDArray
+
+from controllers.gait import GaitConfig, GaitSample, Pose2D, WalkingPattern
+from controllers.robot_description import FEET, sole_frame_name
+from controllers.wbc import WholeBodyController
+
+__all__ = ["GaitTracker", "sole_pose4"]
+
+_SIDE_TO_FOOT = {foot.split("_")[0]: foot for foot in FEET}
+
+
+def sole_pose4(controller: WholeBodyController, side: str) -> NDArray[np.float64]:
+    """A sole's present ``[x, y, z, yaw]`` from the controller's model state."""
+    robot = controller.robot
+    T = robot.fk_frame(robot.q, sole_frame_name(_SIDE_TO_FOOT[side]))
+    return np.array([*T.translation, pin.rpy.matrixToRpy(T.rotation)[2]])
+
+
+class GaitTracker:
+    """Owns the current :class:`WalkingPattern` and writes its references into the controller each tick."""
+
+    def __init__(self, controller: WholeBodyController, config: GaitConfig | None = None, *,
+                 swing_weight_scale: float = 10.0) -> None:
+        self.controller = controller
+        self.config = config or GaitConfig(dt=controller.config.dt)
+        self.swing_weight_scale = swing_weight_scale
+        self.pattern: WalkingPattern | None = None
+        self._pending: WalkingPattern | None = None
+        self._foot_weight = controller.feet[FEET[0]].weights.copy()
+
+    def start(self, t: float, goal: Pose2D) -> WalkingPattern:
+        """Plan from the present stance and CoM (at rest) to ``goal``."""
+        robot = self.controller.robot
+        self.pattern = WalkingPattern(self.config, sole_pose4(self.controller, "left"),
+                                      sole_pose4(self.controller, "right"), robot.com(robot.q), goal, t0=t)
+        self._pending = None
+        return self.pattern
+
+    def set_goal(self, t: float, goal: Pose2D) -> float:
+        """Replan to ``goal``; returns the time (the next step boundary) from which the new plan applies."""
+        if self.pattern is None:
+            self.start(t, goal)
+            return t
+        self._pending = self.pattern.replan(t, goal)
+        return self._pending.t0
+
+    def done(self, t: float) -> bool:
+        return self.pattern is not None and self._pending is None and self.pattern.done(t)
+
+    def update(self, t: float) -> GaitSample:
+        """Set the controller's references for time ``t`` and return the gait sample used."""
+        if self._pending is not None and t >= self._pending.t0:
+            self.pattern, self._pending = self._pending, None
+        s = self.pattern.sample(t)
+        c = self.controller
+        c.com.set_reference(s.com, s.com_vel, s.com_acc)
+        yaws = []
+        for side, state in s.feet.items():
+            task = c.feet[_SIDE_TO_FOOT[side]]
+            x, y, z, yaw = state.pose
+            vel = np.array([*state.vel[:3], 0.0, 0.0, state.vel[3]])
+            acc = np.array([*state.acc[:3], 0.0, 0.0, state.acc[3]])
+            task.set_reference(pin.SE3(pin.rpy.rpyToMatrix(0.0, 0.0, yaw), np.array([x, y, z])), vel, acc)
+            task.set_weight(self._foot_weight * (1.0 if state.in_contact else self.swing_weight_scale))
+            yaws.append(yaw)
+        mean_yaw = yaws[0] + 0.5 * np.arctan2(np.sin(yaws[1] - yaws[0]), np.cos(yaws[1] - yaws[0]))
+        c.pelvis.set_reference(pin.rpy.rpyToMatrix(0.0, 0.0, mean_yaw))
+        c.set_stance(*s.stance)
+        return s

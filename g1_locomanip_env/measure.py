@@ -17,9 +17,19 @@ class FootContactReading:
     """Foot-floor contacts of one instant: the centre of pressure (the ZMP on flat ground) and the support
     polygon (hull of the sole points of every foot that touches the floor)."""
 
-    def __init__(self, zmp: NDArray[np.float64] | None, polygon: NDArray[np.float64], normal_force_n: float,
-                 feet_in_contact: tuple[bool, bool]) -> None:
-        self.zmp, self.polygon, self.normal_force_n, self.feet_in_contact = zmp, polygon, normal_force_n, feet_in_contact
+    def __init__(
+        self,
+        zmp: NDArray[np.float64] | None,
+        polygon: NDArray[np.float64],
+        normal_force_n: float,
+        feet_in_contact: tuple[bool, bool],
+    ) -> None:
+        self.zmp, self.polygon, self.normal_force_n, self.feet_in_contact = (
+            zmp,
+            polygon,
+            normal_force_n,
+            feet_in_contact,
+        )
 
     @property
     def margin_m(self) -> float | None:
@@ -46,9 +56,12 @@ def read_foot_contacts(model: mujoco.MjModel, data: mujoco.MjData, handles: Scen
         touching[foot_of[g]] = True
         total += fn
         moment += fn * c.pos[:2]
-    corners = [data.geom_xpos[model.geom(n).id][:2] for i, foot in enumerate(FEET) if touching[i]
-               for n in contact_frame_names(foot)]
+    corners = [
+        data.geom_xpos[model.geom(n).id][:2]
+        for i, foot in enumerate(FEET)
+        if touching[i]
+        for n in contact_frame_names(foot)
+    ]
     polygon = convex_hull(np.array(corners)) if corners else np.zeros((0, 2))
     zmp = moment / total if total > 0 else None
     return FootContactReading(zmp, polygon, total, (touching[0], touching[1]))
-

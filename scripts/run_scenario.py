@@ -3,6 +3,8 @@
     python scripts/run_scenario.py stand --seconds 10 --push-newtons 40 --push-seconds 0.1 --push-at 2.0 \\
         --push-direction lateral --seed 0 --json out.json [--video out.mp4] [--solver proxsuite|osqp]
     python scripts/run_scenario.py reach --hand left --target-offset 0.1 0.05 0.1 --seed 0 --json out.json
+    python scripts/run_scenario.py walk --distance 2 --direction forward --turn-deg 0 --step-length 0.16 \
+        --seed 0 --json out.json [--video out.mp4]
 
 The exit code is 0 whether or not the scenario succeeded (``success`` in the JSON); non-zero only on an error.
 """
@@ -15,7 +17,7 @@ import sys
 from pathlib import Path
 
 from controllers.solvers import SOLVERS
-from g1_locomanip_env.scenarios import PUSH_DIRECTIONS, run_reach, run_stand
+from g1_locomanip_env.scenarios import PUSH_DIRECTIONS, WALK_DIRECTIONS, run_reach, run_stand
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -48,6 +50,13 @@ def _parser() -> argparse.ArgumentParser:
     )
     reach.add_argument("--seconds", type=float, default=4.0)
     common(reach)
+
+    walk = sub.add_parser("walk", help="walk to a goal (distance, direction and turn in the start frame) and stop")
+    walk.add_argument("--distance", type=float, default=1.0, help="m")
+    walk.add_argument("--direction", choices=list(WALK_DIRECTIONS), default="forward")
+    walk.add_argument("--turn-deg", type=float, default=0.0)
+    walk.add_argument("--step-length", type=float, help="m per step in the chosen direction (default: gait config)")
+    common(walk)
     return parser
 
 

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from controllers.ik import whole_body_ik
-from g1_locomanip_env.scenarios import run_reach, run_stand, standing_setup
+from g1_locomanip_env.scenarios import run_reach, run_stand, run_walk, standing_setup
 
 
 def _clean(result):
@@ -60,3 +60,14 @@ def test_whole_body_ik_reaches_and_keeps_feet():
         np.testing.assert_allclose(robot.fk_frame(plan.q, f).translation, p0, atol=1e-3)
     np.testing.assert_allclose(plan.com[:2], robot.com(q0)[:2], atol=2e-3)
     assert np.all(plan.q[7:] >= robot.q_lower) and np.all(plan.q[7:] <= robot.q_upper)
+
+
+def test_walks_five_steps_forward():
+    r = run_walk(distance=0.5, direction="forward")
+    m = r["metrics"]
+    assert not r["fell"]
+    assert m["steps_taken"] == m["steps_planned"] == 5
+    assert m["final_pose_error_m"] < 0.05
+    assert m["zmp_margin_min_m"] is not None and m["zmp_margin_min_m"] > -1e-9  # centre of pressure never outside
+    assert r["eom_residual_max"] < 1e-6 and r["torque_limit_violation_max_nm"] < 1e-6
+    assert r["qp"]["held_torque_ticks"] == 0

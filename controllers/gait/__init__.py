@@ -5,5 +5,17 @@ from controllers.gait.pattern import FootState, GaitConfig, GaitSample, WalkingP
 from controllers.gait.preview import PreviewController, PreviewResult
 from controllers.gait.swing import SwingTrajectory
 
-__all__ = ["FootState", "Footstep", "FootstepConfig", "GaitConfig", "GaitSample", "Pose2D", "PreviewController",
-           "PreviewResult", "SwingTrajectory", "WalkingPattern", "midpoint", "plan_footsteps"]
+__all__ = [
+    "FootState",
+    "Footstep",
+    "FootstepConfig",
+    "GaitConfig",
+    "GaitSample",
+    "Pose2D",
+    "PreviewController",
+    "PreviewResult",
+    "SwingTrajectory",
+    "WalkingPattern",
+    "midpoint",
+    "plan_footsteps",
+]

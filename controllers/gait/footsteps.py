@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["Footstep", "FootstepConfig", "Pose2D", "plan_footsteps"]
+__all__ = ["Footstep", "FootstepConfig", "Pose2D", "midpoint", "plan_footsteps", "step_admissible"]
 
 SIDES = ("left", "right")
 
@@ -80,8 +80,9 @@ def midpoint(left: Pose2D, right: Pose2D) -> Pose2D:
     return Pose2D(0.5 * (left.x + right.x), 0.5 * (left.y + right.y), yaw)
 
 
-def plan_footsteps(left: Pose2D, right: Pose2D, goal: Pose2D, config: FootstepConfig | None = None,
-                   *, first: str | None = None) -> list[Footstep]:
+def plan_footsteps(
+    left: Pose2D, right: Pose2D, goal: Pose2D, config: FootstepConfig | None = None, *, first: str | None = None
+) -> list[Footstep]:
     """Footsteps that take the feet from ``left``/``right`` to the goal midpoint ``goal``; empty if already there.
 
     ``first`` forces the first swing foot ("left" or "right").
@@ -92,8 +93,11 @@ def plan_footsteps(left: Pose2D, right: Pose2D, goal: Pose2D, config: FootstepCo
     start = midpoint(left, right)
     dx, dy, dyaw = start.relative(goal)
     forward_limit = cfg.step_length if dx >= 0 else cfg.back_step_length
-    n = max(math.ceil(abs(dx) / forward_limit - 1e-9), math.ceil(abs(dy) / cfg.side_step_length - 1e-9),
-            math.ceil(abs(dyaw) / cfg.max_yaw_step - 1e-9))
+    n = max(
+        math.ceil(abs(dx) / forward_limit - 1e-9),
+        math.ceil(abs(dy) / cfg.side_step_length - 1e-9),
+        math.ceil(abs(dyaw) / cfg.max_yaw_step - 1e-9),
+    )
     feet_apart = start.relative(left)[1] - start.relative(right)[1]
     aligned = abs(feet_apart - cfg.step_width) < 1e-3 and abs(_wrap(left.yaw - right.yaw)) < 1e-3
     if n == 0:
@@ -103,6 +107,16 @@ def plan_footsteps(left: Pose2D, right: Pose2D, goal: Pose2D, config: FootstepCo
     if first is None:
         toward = dy if abs(dy) > 1e-9 else dyaw
         first = "left" if toward > 0 else "right"
+    # Turning moves the feet about the midpoint too, so the smallest n may still break a limit: take the first
+    # n whose every step is admissible.
+    for n_try in range(n, n + 100):
+        steps = _steps(start, dx, dy, dyaw, n_try, first, cfg)
+        if all(step_admissible(prev, step, cfg) for prev, step in _with_stance(left, right, steps)):
+            return steps
+    raise ValueError(f"no admissible footstep plan to {goal} within {n + 99} steps")
+
+
+def _steps(start: Pose2D, dx: float, dy: float, dyaw: float, n: int, first: str, cfg: FootstepConfig) -> list[Footstep]:
     steps, side = [], first
     half = 0.5 * cfg.step_width
     for k in range(1, n + 1):
@@ -114,3 +128,25 @@ def plan_footsteps(left: Pose2D, right: Pose2D, goal: Pose2D, config: FootstepCo
     final = start.compose(dx, dy, dyaw)
     steps.append(Footstep(side, final.compose(0.0, half if side == "left" else -half)))
     return steps
+
+
+def _with_stance(left: Pose2D, right: Pose2D, steps: list[Footstep]):
+    """Pairs (stance foot pose, step) along a plan."""
+    feet = {"left": left, "right": right}
+    for step in steps:
+        yield feet["right" if step.side == "left" else "left"], step
+        feet[step.side] = step.pose
+
+
+def step_admissible(stance: Pose2D, step: Footstep, cfg: FootstepConfig) -> bool:
+    """The landing pose, in the stance sole's frame, is inside the step limits: forward in
+    [-back_step_length, step_length], lateral (towards the swing foot's side) in
+    [step_width - side_step_length, step_width + side_step_length], turn within max_yaw_step."""
+    dx, dy, dyaw = stance.relative(step.pose)
+    lateral = dy if step.side == "left" else -dy
+    eps = 1e-9
+    return (
+        -cfg.back_step_length - eps <= dx <= cfg.step_length + eps
+        and cfg.step_width - cfg.side_step_length - eps <= lateral <= cfg.step_width + cfg.side_step_length + eps
+        and abs(dyaw) <= cfg.max_yaw_step + eps
+    )

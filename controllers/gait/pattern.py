@@ -2,7 +2,7 @@
 
 Timeline of a walk of n footsteps:
 
-    initial DS (ZMP: start -> first stance sole) | SS_1 | DS | SS_2 | DS | ... | SS_n | final DS (ZMP -> midpoint)
+    initial DS (ZMP: start -> first stance sole) | SS_1 | DS | ... | SS_n | final DS (ZMP -> midpoint) | settle
 
 In single support the ZMP reference sits at the stance sole's centre; in double support it moves between the
 two soles with a minimum-jerk blend. The CoM reference (xy) comes from :class:`PreviewController` over the whole
@@ -36,14 +36,22 @@ class GaitConfig:
     single_support_s: float = 0.5
     double_support_s: float = 0.2
     initial_double_support_s: float = 0.8
-    final_double_support_s: float = 1.0
+    final_double_support_s: float = 0.8  # ZMP moves to the feet midpoint
+    final_settle_s: float = 1.2  # then held there while the CoM comes to rest over it
     clearance_m: float = 0.05
     preview_horizon_s: float = 1.6
     dt: float = 0.002
 
     def __post_init__(self) -> None:
-        for name in ("single_support_s", "double_support_s", "initial_double_support_s", "final_double_support_s",
-                     "preview_horizon_s", "dt"):
+        for name in (
+            "single_support_s",
+            "double_support_s",
+            "initial_double_support_s",
+            "final_double_support_s",
+            "final_settle_s",
+            "preview_horizon_s",
+            "dt",
+        ):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"GaitConfig.{name} must be finite and > 0, got {value}")
@@ -102,11 +110,23 @@ class WalkingPattern:
         double-support duration (a replan uses the normal one).
     """
 
-    def __init__(self, config: GaitConfig, left: NDArray[np.float64], right: NDArray[np.float64],
-                 com: NDArray[np.float64], goal: Pose2D, *, com_vel: NDArray[np.float64] | None = None,
-                 com_acc: NDArray[np.float64] | None = None, zmp0: NDArray[np.float64] | None = None, first: str | None = None, t0: float = 0.0,
-                 initial_ds: float | None = None, preview: PreviewController | None = None,
-                 steps_before: int = 0) -> None:
+    def __init__(
+        self,
+        config: GaitConfig,
+        left: NDArray[np.float64],
+        right: NDArray[np.float64],
+        com: NDArray[np.float64],
+        goal: Pose2D,
+        *,
+        com_vel: NDArray[np.float64] | None = None,
+        com_acc: NDArray[np.float64] | None = None,
+        zmp0: NDArray[np.float64] | None = None,
+        first: str | None = None,
+        t0: float = 0.0,
+        initial_ds: float | None = None,
+        preview: PreviewController | None = None,
+        steps_before: int = 0,
+    ) -> None:
         self.config = cfg = config
         self.goal = goal
         self.t0 = t0
@@ -114,11 +134,16 @@ class WalkingPattern:
         self.com_height = float(com[2])
         feet = {"left": np.asarray(left, dtype=float).copy(), "right": np.asarray(right, dtype=float).copy()}
         self.start_feet = {k: v.copy() for k, v in feet.items()}
-        self.footsteps = plan_footsteps(Pose2D(feet["left"][0], feet["left"][1], feet["left"][3]),
-                                        Pose2D(feet["right"][0], feet["right"][1], feet["right"][3]), goal,
-                                        cfg.footsteps, first=first)
-        self.preview = preview or PreviewController(dt=cfg.dt, com_height_m=self.com_height,
-                                                    horizon_s=cfg.preview_horizon_s)
+        self.footsteps = plan_footsteps(
+            Pose2D(feet["left"][0], feet["left"][1], feet["left"][3]),
+            Pose2D(feet["right"][0], feet["right"][1], feet["right"][3]),
+            goal,
+            cfg.footsteps,
+            first=first,
+        )
+        self.preview = preview or PreviewController(
+            dt=cfg.dt, com_height_m=self.com_height, horizon_s=cfg.preview_horizon_s
+        )
 
         # timeline
         t = t0 + (cfg.initial_double_support_s if initial_ds is None else initial_ds)
@@ -137,16 +162,19 @@ class WalkingPattern:
         self._by_side = {side: [st for st in self.steps if st.footstep.side == side] for side in ("left", "right")}
         self._liftoffs = {side: [st.t_liftoff for st in steps] for side, steps in self._by_side.items()}
         self._touchdowns = [st.t_touchdown for st in self.steps]
-        self.t_end = t + cfg.final_double_support_s  # after this: standing at the goal
+        self.t_end = t + cfg.final_double_support_s + cfg.final_settle_s  # after this: standing at the goal
 
         # ZMP reference at every tick, then the CoM by preview control
         n = max(1, math.ceil((self.t_end - t0) / cfg.dt)) + 1
         self._times = t0 + cfg.dt * np.arange(n)
         zmp_start = np.asarray(com[:2] if zmp0 is None else zmp0, dtype=float)
         self._zmp_ref = np.array([self._zmp_at(tk, zmp_start) for tk in self._times])
-        self._com = self.preview.track(self._zmp_ref, np.asarray(com[:2], dtype=float),
-                                       None if com_vel is None else np.asarray(com_vel[:2], dtype=float),
-                                       None if com_acc is None else np.asarray(com_acc[:2], dtype=float))
+        self._com = self.preview.track(
+            self._zmp_ref,
+            np.asarray(com[:2], dtype=float),
+            None if com_vel is None else np.asarray(com_vel[:2], dtype=float),
+            None if com_acc is None else np.asarray(com_acc[:2], dtype=float),
+        )
 
     # ------------------------------------------------------------------ reference construction
     def _stance_sole(self, i: int) -> NDArray[np.float64]:
@@ -245,8 +273,18 @@ class WalkingPattern:
         first = None
         if landed:  # keep alternating: the foot that stood during the last step swings next
             first = "right" if landed[-1].footstep.side == "left" else "left"
-        return WalkingPattern(self.config, s.feet["left"].pose, s.feet["right"].pose,
-                              np.concatenate([self._com.com[k], [self.com_height]]), goal,
-                              com_vel=self._com.com_vel[k], com_acc=self._com.com_acc[k], zmp0=self._zmp_ref[k], first=first, t0=tb,
-                              initial_ds=self.config.double_support_s if landed else None, preview=self.preview,
-                              steps_before=self.steps_before + len(landed))
+        return WalkingPattern(
+            self.config,
+            s.feet["left"].pose,
+            s.feet["right"].pose,
+            np.concatenate([self._com.com[k], [self.com_height]]),
+            goal,
+            com_vel=self._com.com_vel[k],
+            com_acc=self._com.com_acc[k],
+            zmp0=self._zmp_ref[k],
+            first=first,
+            t0=tb,
+            initial_ds=self.config.double_support_s if landed else None,
+            preview=self.preview,
+            steps_before=self.steps_before + len(landed),
+        )

@@ -35,10 +35,24 @@ class PreviewResult:
 class PreviewController:
     """Preview gains for CoM height ``com_height_m``, sampling ``dt`` and a preview horizon ``horizon_s``."""
 
-    def __init__(self, *, dt: float, com_height_m: float, horizon_s: float = 1.6, gravity: float = 9.81,
-                 q_error: float = 1.0, r_jerk: float = 1e-6) -> None:
-        for name, value in (("dt", dt), ("com_height_m", com_height_m), ("horizon_s", horizon_s),
-                            ("gravity", gravity), ("q_error", q_error), ("r_jerk", r_jerk)):
+    def __init__(
+        self,
+        *,
+        dt: float,
+        com_height_m: float,
+        horizon_s: float = 1.6,
+        gravity: float = 9.81,
+        q_error: float = 1.0,
+        r_jerk: float = 1e-6,
+    ) -> None:
+        for name, value in (
+            ("dt", dt),
+            ("com_height_m", com_height_m),
+            ("horizon_s", horizon_s),
+            ("gravity", gravity),
+            ("q_error", q_error),
+            ("r_jerk", r_jerk),
+        ):
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"{name} must be finite and > 0, got {value}")
         self.dt, self.com_height_m = dt, com_height_m
@@ -64,9 +78,13 @@ class PreviewController:
         self.Gd = Gd  # Gd[j] multiplies p_ref at k + 1 + j
         self.A, self.B, self.C = A, B[:, 0], C[0]
 
-    def track(self, zmp_ref: NDArray[np.float64], com0: NDArray[np.float64],
-              com_vel0: NDArray[np.float64] | None = None,
-              com_acc0: NDArray[np.float64] | None = None) -> PreviewResult:
+    def track(
+        self,
+        zmp_ref: NDArray[np.float64],
+        com0: NDArray[np.float64],
+        com_vel0: NDArray[np.float64] | None = None,
+        com_acc0: NDArray[np.float64] | None = None,
+    ) -> PreviewResult:
         """CoM trajectory (T, 2) tracking ``zmp_ref`` (T, 2) from ``com0`` (2,) at rest (or moving with
         ``com_vel0`` / ``com_acc0``).
 

@@ -30,14 +30,15 @@ def _bump(s: float) -> tuple[float, float, float]:
 class SwingTrajectory:
     """From ``start`` to ``end`` (each ``[x, y, z, yaw]``) in ``duration`` s with ``clearance`` m of lift."""
 
-    def __init__(self, start: NDArray[np.float64], end: NDArray[np.float64], duration: float,
-                 clearance: float) -> None:
+    def __init__(self, start: NDArray[np.float64], end: NDArray[np.float64], duration: float, clearance: float) -> None:
         if not (np.isfinite(duration) and duration > 0 and np.isfinite(clearance) and clearance >= 0):
             raise ValueError(f"need duration > 0 and clearance >= 0, got {duration}, {clearance}")
         self.start = np.asarray(start, dtype=float)
         self.end = np.asarray(end, dtype=float).copy()
         # turn the short way round
-        self.end[3] = self.start[3] + np.arctan2(np.sin(self.end[3] - self.start[3]), np.cos(self.end[3] - self.start[3]))
+        self.end[3] = self.start[3] + np.arctan2(
+            np.sin(self.end[3] - self.start[3]), np.cos(self.end[3] - self.start[3])
+        )
         self.duration, self.clearance = float(duration), float(clearance)
 
     def sample(self, t: float) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:

@@ -1,0 +1,129 @@
+"""Gait generation (pure): footstep plans, LIPM preview control, swing trajectories, walking pattern."""
+
+import math
+
+import numpy as np
+import pytest
+
+from controllers.gait import FootstepConfig, GaitConfig, Pose2D, PreviewController, SwingTrajectory, WalkingPattern
+from controllers.gait.footsteps import midpoint, plan_footsteps
+from controllers.gait.support import convex_hull, signed_distance
+
+LEFT, RIGHT = Pose2D(0.0, 0.115, 0.0), Pose2D(0.0, -0.115, 0.0)
+
+
+@pytest.mark.parametrize(
+    "goal",
+    [Pose2D(2.0, 0.0, 0.0), Pose2D(-1.0, 0.0, 0.0), Pose2D(0.0, 0.5, 0.0), Pose2D(0.0, -0.5, 0.0),
+     Pose2D(0.0, 0.0, math.pi / 2), Pose2D(1.0, 0.3, -0.8)],
+)
+def test_footstep_plans_are_valid(goal):
+    cfg = FootstepConfig()
+    steps = plan_footsteps(LEFT, RIGHT, goal, cfg)
+    assert steps
+    feet = {"left": LEFT, "right": RIGHT}
+    prev_side = None
+    for step in steps:
+        assert step.side != prev_side  # alternating
+        prev_side = step.side
+        stance = feet["right" if step.side == "left" else "left"]
+        dx, dy, dyaw = stance.relative(step.pose)
+        lateral = dy if step.side == "left" else -dy  # the swing foot lands on its own side
+        assert cfg.step_width - cfg.side_step_length - 1e-9 <= lateral <= cfg.step_width + cfg.side_step_length + 1e-9
+        assert -cfg.back_step_length - 1e-9 <= dx <= cfg.step_length + 1e-9
+        assert abs(dyaw) <= cfg.max_yaw_step + 1e-9
+        feet[step.side] = step.pose
+    end = midpoint(feet["left"], feet["right"])
+    assert math.hypot(end.x - goal.x, end.y - goal.y) < 1e-9
+    assert abs(math.atan2(math.sin(end.yaw - goal.yaw), math.cos(end.yaw - goal.yaw))) < 1e-9
+    # ends in double support with the feet parallel, step width apart
+    dx, dy, dyaw = feet["right"].relative(feet["left"])
+    assert abs(dx) < 1e-9 and dy == pytest.approx(cfg.step_width) and abs(dyaw) < 1e-9
+
+
+def test_no_steps_when_at_goal_and_first_foot():
+    cfg = FootstepConfig(step_width=0.23)
+    assert plan_footsteps(LEFT, RIGHT, Pose2D(0.0, 0.0, 0.0), cfg) == []
+    assert plan_footsteps(LEFT, RIGHT, Pose2D(0.0, 0.3, 0.0))[0].side == "left"
+    assert plan_footsteps(LEFT, RIGHT, Pose2D(0.0, 0.0, -1.0))[0].side == "right"
+    assert plan_footsteps(LEFT, RIGHT, Pose2D(1.0, 0.0, 0.0), first="left")[0].side == "left"
+    with pytest.raises(ValueError, match="first"):
+        plan_footsteps(LEFT, RIGHT, Pose2D(1.0, 0.0, 0.0), first="middle")
+    with pytest.raises(ValueError, match="step_length"):
+        FootstepConfig(step_length=-0.1)
+
+
+def test_preview_control_tracks_a_zmp_staircase():
+    dt, zc = 0.005, 0.68
+    pc = PreviewController(dt=dt, com_height_m=zc, horizon_s=1.6)
+    # ZMP staircase: 0.8 s per stair, 0.1 m forward and alternating +-0.1 m sideways, then hold
+    t = np.arange(0, 8.0, dt)
+    stair = np.minimum(t // 0.8, 6)
+    ref = np.column_stack([0.1 * stair, np.where(stair % 2 == 1, 0.1, -0.1) * (stair < 6)])
+    res = pc.track(ref, np.zeros(2))
+    # away from the jumps, the pendulum's ZMP tracks the reference within 1 cm
+    phase = np.mod(t, 0.8)
+    settled = (phase > 0.3) & (phase < 0.7) & (t > 0.8)  # the preview moves the ZMP early, before a jump
+    assert np.abs(res.zmp[settled] - ref[settled]).max() < 0.01
+    # the CoM ends over the final support, at rest
+    np.testing.assert_allclose(res.com[-1], ref[-1], atol=2e-3)
+    np.testing.assert_allclose(res.com_vel[-1], 0.0, atol=1e-2)
+    # the ZMP reported is c - zc/g c_ddot
+    np.testing.assert_allclose(res.zmp, res.com - zc / 9.81 * res.com_acc, atol=1e-12)
+
+
+def test_swing_trajectory_boundary_conditions():
+    start, end = np.array([0.0, 0.1, 0.0, 0.0]), np.array([0.3, 0.12, 0.0, 0.4])
+    sw = SwingTrajectory(start, end, 0.5, 0.06)
+    p, v, a = sw.sample(0.0)
+    np.testing.assert_allclose(p, start)
+    np.testing.assert_allclose(v, 0.0, atol=1e-12)
+    np.testing.assert_allclose(a, 0.0, atol=1e-12)
+    p, v, a = sw.sample(0.5)
+    np.testing.assert_allclose(p, end, atol=1e-12)
+    np.testing.assert_allclose(v, 0.0, atol=1e-12)
+    np.testing.assert_allclose(a, 0.0, atol=1e-10)
+    assert sw.sample(0.25)[0][2] == pytest.approx(0.06)  # clearance at mid-swing
+    h = 1e-6
+    for t in (0.1, 0.33):
+        np.testing.assert_allclose((sw.sample(t + h)[0] - sw.sample(t - h)[0]) / (2 * h), sw.sample(t)[1], atol=1e-6)
+        np.testing.assert_allclose((sw.sample(t + h)[1] - sw.sample(t - h)[1]) / (2 * h), sw.sample(t)[2], atol=1e-4)
+
+
+def test_walking_pattern_schedule_and_replan():
+    cfg = GaitConfig(dt=0.002)
+    left, right = np.array([0.03, 0.118, 0.0, 0.0]), np.array([0.03, -0.118, 0.0, 0.0])
+    pattern = WalkingPattern(cfg, left, right, np.array([0.02, 0.0, 0.68]), Pose2D(0.63, 0.0, 0.0))
+    assert pattern.n_steps >= 4
+    s0 = pattern.sample(0.0)
+    assert s0.stance == (True, True) and s0.phase == "double"
+    first = pattern.steps[0]
+    mid = pattern.sample(0.5 * (first.t_liftoff + first.t_touchdown))
+    swing_side = first.footstep.side
+    assert mid.phase == "single" and not mid.feet[swing_side].in_contact
+    assert mid.feet[swing_side].pose[2] > 0.02  # lifted
+    # in single support the ZMP reference is at the stance sole
+    stance = "right" if swing_side == "left" else "left"
+    np.testing.assert_allclose(mid.zmp_ref, mid.feet[stance].pose[:2], atol=1e-9)
+    end = pattern.sample(pattern.t_end)
+    assert end.phase == "done" and end.step_index == pattern.n_steps
+    np.testing.assert_allclose(end.com[:2], 0.5 * (end.feet["left"].pose[:2] + end.feet["right"].pose[:2]), atol=5e-3)
+    # a new goal mid-swing takes effect at the next touchdown, continuously
+    t = 0.5 * (first.t_liftoff + first.t_touchdown)
+    new = pattern.replan(t, Pose2D(0.3, 0.2, 0.0))
+    assert new.t0 == pytest.approx(first.t_touchdown)
+    before, after = pattern.sample(new.t0), new.sample(new.t0)
+    np.testing.assert_allclose(after.com, before.com, atol=1e-9)
+    np.testing.assert_allclose(after.com_vel, before.com_vel, atol=1e-9)
+    assert new.steps[0].footstep.side != swing_side  # feet keep alternating
+    final = new.sample(new.t_end)
+    goal_mid = 0.5 * (final.feet["left"].pose[:2] + final.feet["right"].pose[:2])
+    np.testing.assert_allclose(goal_mid, [0.3, 0.2], atol=1e-9)
+
+
+def test_support_polygon_distance():
+    square = convex_hull(np.array([[0, 0], [1, 0], [1, 1], [0, 1], [0.5, 0.5]]))
+    assert len(square) == 4
+    assert signed_distance([0.5, 0.5], square) == pytest.approx(0.5)
+    assert signed_distance([0.9, 0.5], square) == pytest.approx(0.1)
+    assert signed_distance([1.5, 0.5], square) == pytest.approx(-0.5)

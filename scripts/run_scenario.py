@@ -17,7 +17,7 @@ import sys
 from pathlib import Path
 
 from controllers.solvers import SOLVERS
-from g1_locomanip_env.scenarios import PUSH_DIRECTIONS, WALK_DIRECTIONS, run_reach, run_stand
+from g1_locomanip_env.scenarios import PUSH_DIRECTIONS, WALK_DIRECTIONS, run_reach, run_stand, run_walk
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -74,11 +74,21 @@ def main(argv: list[str] | None = None) -> int:
                 solver=args.solver,
                 video=args.video,
             )
-        else:
+        elif args.scenario == "reach":
             result = run_reach(
                 hand=args.hand,
                 target_offset=args.target_offset,
                 seconds=args.seconds,
+                seed=args.seed,
+                solver=args.solver,
+                video=args.video,
+            )
+        else:
+            result = run_walk(
+                distance=args.distance,
+                direction=args.direction,
+                turn_deg=args.turn_deg,
+                step_length=args.step_length,
                 seed=args.seed,
                 solver=args.solver,
                 video=args.video,

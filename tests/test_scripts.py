@@ -1,0 +1,46 @@
+"""The command-line scripts run end to end and write the JSON keys other tools read."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+SHARED = {"scenario", "seed", "success", "fell", "sim_time_s", "wall_time_s", "control_hz", "solver", "qp",
+          "eom_residual_max", "friction_violation_max_n", "torque_limit_violation_max_nm", "metrics"}
+QP_KEYS = {"solve_ms_median", "solve_ms_p99", "solve_ms_max", "tick_ms_median", "tick_ms_p99", "failures",
+           "iterations_max"}
+
+
+def _run(args, tmp_path):
+    out = tmp_path / "out.json"
+    proc = subprocess.run([sys.executable, str(ROOT / "scripts" / "run_scenario.py"), *args, "--json", str(out)],
+                          capture_output=True, text=True, timeout=300)
+    return proc, out
+
+
+@pytest.mark.parametrize(
+    "args, metrics",
+    [
+        (["stand", "--seconds", "0.5"], {"com_error_max_m", "recovered", "recovery_time_s"}),
+        (["reach", "--hand", "right", "--target-offset", "0.05", "-0.05", "0.05", "--seconds", "2"],
+         {"hand_error_m", "com_error_max_m"}),
+        (["walk", "--distance", "0.2"], {"steps_taken", "distance_m", "final_pose_error_m", "arm_drift_max_m",
+                                         "zmp_margin_min_m", "com_tracking_error_max_m"}),
+    ],
+)
+def test_run_scenario_json(tmp_path, args, metrics):
+    proc, out = _run(args, tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    result = json.loads(out.read_text())
+    assert SHARED <= set(result) and QP_KEYS <= set(result["qp"]) and metrics <= set(result["metrics"])
+    assert result["scenario"] == args[0]
+
+
+def test_run_scenario_bad_input_is_an_error(tmp_path):
+    proc, out = _run(["stand", "--seconds", "-1"], tmp_path)
+    assert proc.returncode != 0 and "seconds" in proc.stderr and not out.exists()
+    proc, _ = _run(["stand", "--push-direction", "up"], tmp_path)
+    assert proc.returncode != 0 and "push-direction" in proc.stderr

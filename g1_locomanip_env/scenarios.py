@@ -331,8 +331,8 @@ def run_walk(*, distance: float = 1.0, direction: str = "forward", turn_deg: flo
     sample = tracker.pattern.sample(k * dt)
     final_error = float(np.hypot(end.x - goal.x, end.y - goal.y))
     yaw_error = math.degrees(abs(math.atan2(math.sin(end.yaw - goal.yaw), math.cos(end.yaw - goal.yaw))))
-    walk_time = max(pattern.t_end - gait.initial_double_support_s - gait.final_double_support_s
-                    - gait.final_settle_s, 1e-9)
+    walk_time = max(pattern.t_end - gait.initial_hold_s - gait.initial_double_support_s
+                    - gait.final_double_support_s - gait.final_settle_s, 1e-9)
     metrics = {
         "steps_taken": sample.step_index,
         "steps_planned": pattern.n_steps,

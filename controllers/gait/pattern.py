@@ -35,6 +35,7 @@ class GaitConfig:
     footsteps: FootstepConfig = field(default_factory=FootstepConfig)
     single_support_s: float = 0.5
     double_support_s: float = 0.2
+    initial_hold_s: float = 1.2
     initial_double_support_s: float = 0.8
     final_double_support_s: float = 0.8  # ZMP moves to the feet midpoint
     final_settle_s: float = 1.2  # then held there while the CoM comes to rest over it
@@ -145,8 +146,10 @@ class WalkingPattern:
             dt=cfg.dt, com_height_m=self.com_height, horizon_s=cfg.preview_horizon_s
         )
 
-        # timeline
-        t = t0 + (cfg.initial_double_support_s if initial_ds is None else initial_ds)
+        # timeline. A walk from rest first holds the ZMP where it is for ``initial_hold_s``: the preview sees the
+        # coming shift only gradually, instead of answering it with a jerk spike from a standstill.
+        self.initial_hold = cfg.initial_hold_s if initial_ds is None else 0.0
+        t = t0 + self.initial_hold + (cfg.initial_double_support_s if initial_ds is None else initial_ds)
         self.steps: list[_Step] = []
         z_floor = {k: v[2] for k, v in feet.items()}
         for fs in self.footsteps:
@@ -191,8 +194,10 @@ class WalkingPattern:
             mid = 0.5 * (self.final_feet["left"][:2] + self.final_feet["right"][:2])
             return zmp_start + _blend((t - self.t0) / cfg.final_double_support_s) * (mid - zmp_start)
         first = self.steps[0]
-        if t < first.t_liftoff:  # initial double support: move onto the first stance foot
-            return zmp_start + _blend((t - self.t0) / (first.t_liftoff - self.t0)) * (self._stance_sole(0) - zmp_start)
+        if t < first.t_liftoff:  # initial double support: hold, then move onto the first stance foot
+            t_move = self.t0 + self.initial_hold
+            s = (t - t_move) / max(first.t_liftoff - t_move, 1e-9)
+            return zmp_start + _blend(s) * (self._stance_sole(0) - zmp_start)
         for i, step in enumerate(self.steps):
             if t < step.t_touchdown:
                 return self._stance_sole(i)

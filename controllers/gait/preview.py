@@ -69,8 +69,10 @@ class PreviewController:
         S = float(r_jerk + (B_t.T @ P @ B_t)[0, 0])
         K = (B_t.T @ P @ A_t) / S  # (1, 4)
         self.Gi, self.Gx = float(K[0, 0]), K[0, 1:].copy()
+        # Preview gains: with z_{k+1} = A_t z_k + B_t u_k - e1 p_ref,{k+1}, the optimal feed-forward is
+        # Gd_j = -S^-1 B_t^T (Ac^T)^(j-1) P e1 for j = 1..N (so Gd_1 = -Gi).
         Ac = A_t - B_t @ K
-        X = -Ac.T @ P @ np.array([[1.0], [0.0], [0.0], [0.0]])
+        X = -P @ np.array([[1.0], [0.0], [0.0], [0.0]])
         Gd = np.empty(self.n_preview)
         for j in range(self.n_preview):
             Gd[j] = (B_t.T @ X)[0, 0] / S

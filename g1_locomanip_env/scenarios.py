@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
 
@@ -54,6 +55,32 @@ class _Recorder:
 
             self.path.parent.mkdir(parents=True, exist_ok=True)
             imageio.mimwrite(self.path, self.frames, fps=self.fps)
+
+
+def _closed_loop(env: G1LocoManipEnv, loop: WbcLoop, recorder: _Recorder, n_ticks: int, *,
+                 before: Callable[[int], None] | None = None,
+                 after: Callable[[int], None] | None = None) -> tuple[bool, int, float]:
+    """``n_ticks`` control ticks, each: ``before(k)`` (set references), controller tick, ``after(k)`` (measure),
+    frame capture, one physics step; stops at a fall. Leaves the controller's model at the final state.
+    Returns (fell, ticks run, wall time in s)."""
+    fell, k = False, -1
+    t_wall = time.perf_counter()
+    for k in range(n_ticks):  # noqa: B007
+        if before is not None:
+            before(k)
+        loop.tick()
+        if after is not None:
+            after(k)
+        recorder.maybe_capture(k)
+        env.step_physics()
+        if env.fallen():
+            fell = True
+            break
+    wall = time.perf_counter() - t_wall
+    recorder.write()
+    state = env.bridge.state(env.data)
+    loop.controller.robot.update(state.q, state.v)
+    return fell, k + 1, wall
 
 
 def standing_setup(
@@ -138,24 +165,21 @@ def run_stand(
     dt = env.model.opt.timestep
     n_ticks = round(seconds / dt)
     com_err = np.zeros(n_ticks)
-    fell = stepped = False
-    t_wall = time.perf_counter()
-    for k in range(n_ticks):
+    feet_moved = np.zeros(n_ticks)
+    robot = controller.robot
+
+    def push(k: int) -> None:
         t = k * dt
         pushing = push_newtons != 0.0 and push_at <= t < push_at + push_seconds
         env.data.xfrc_applied[pelvis, :3] = force if pushing else 0.0
-        loop.tick()
-        robot = controller.robot
+
+    def measure(k: int) -> None:
         com_err[k] = np.linalg.norm(robot.com(robot.q) - com_ref)
-        stepped |= bool(np.linalg.norm(_feet_positions(controller) - feet0, axis=1).max() > STEP_TOLERANCE_M)
-        recorder.maybe_capture(k)
-        env.step_physics()
-        if env.fallen():
-            fell = True
-            break
-    wall = time.perf_counter() - t_wall
-    recorder.write()
-    com_err = com_err[: k + 1]
+        feet_moved[k] = np.linalg.norm(_feet_positions(controller) - feet0, axis=1).max()
+
+    fell, ticks, wall = _closed_loop(env, loop, recorder, n_ticks, before=push, after=measure)
+    com_err = com_err[:ticks]
+    stepped = bool(feet_moved[:ticks].max() > STEP_TOLERANCE_M)
     if push_newtons != 0.0:
         start = round(push_at / dt)
         bad = np.nonzero(com_err > RECOVERY_TOLERANCE_M)[0]
@@ -236,27 +260,22 @@ def run_reach(
     pelvis_rot = SO3Path(pelvis0, robot.fk_frame(plan.q, "pelvis").rotation, reach_seconds)
     dt = env.model.opt.timestep
     n_ticks = round(seconds / dt)
-    com_err_max, fell = 0.0, False
+    com_err = np.zeros(n_ticks)
     zero3 = np.zeros(3)
-    t_wall = time.perf_counter()
-    for k in range(n_ticks):
+
+    def references(k: int) -> None:
         t = k * dt - start_s  # stand still until start_s, then reach
         p, v, a = hand_path.sample(t)
         task.set_reference(pin.SE3(start.rotation, p), np.concatenate([v, zero3]), np.concatenate([a, zero3]))
         controller.com.set_reference(*com_path.sample(t))
         controller.posture.set_reference(*posture_path.sample(t))
         controller.pelvis.set_reference(*pelvis_rot.sample(t))
-        loop.tick()
-        com_err_max = max(com_err_max, float(np.linalg.norm(robot.com(robot.q) - controller.com.position_ref)))
-        recorder.maybe_capture(k)
-        env.step_physics()
-        if env.fallen():
-            fell = True
-            break
-    wall = time.perf_counter() - t_wall
-    recorder.write()
-    state = env.bridge.state(env.data)
-    robot.update(state.q, state.v)
+
+    def measure(k: int) -> None:
+        com_err[k] = np.linalg.norm(robot.com(robot.q) - controller.com.position_ref)
+
+    fell, ticks, wall = _closed_loop(env, loop, recorder, n_ticks, before=references, after=measure)
+    com_err_max = float(com_err[:ticks].max())
     hand_error = float(np.linalg.norm(robot.fk_frame(robot.q, task.frame).translation - target))
     metrics = {
         "hand": hand,
@@ -304,31 +323,24 @@ def run_walk(*, distance: float = 1.0, direction: str = "forward", turn_deg: flo
     pattern = tracker.start(0.0, goal)
     hands0 = _hands_in_pelvis(robot)
     n_ticks = round((pattern.t_end + settle_s) / dt)
-    fell = False
-    arm_drift = com_err_max = 0.0
-    zmp_margin = math.inf
-    t_wall = time.perf_counter()
-    k = 0
-    for k in range(n_ticks):
-        t = k * dt
-        sample = tracker.update(t)
-        loop.tick()
-        com_err_max = max(com_err_max, float(np.linalg.norm(robot.com(robot.q) - sample.com)))
-        arm_drift = max(arm_drift, float(np.max(np.linalg.norm(_hands_in_pelvis(robot) - hands0, axis=1))))
-        reading = read_foot_contacts(env.model, env.data, env.handles)
-        if reading.margin_m is not None:
-            zmp_margin = min(zmp_margin, reading.margin_m)
-        recorder.maybe_capture(k)
-        env.step_physics()
-        if env.fallen():
-            fell = True
-            break
-    wall = time.perf_counter() - t_wall
-    recorder.write()
-    state = env.bridge.state(env.data)
-    robot.update(state.q, state.v)
+    com_err, arm_drift, zmp_margin = (np.full(n_ticks, np.nan) for _ in range(3))
+    com_ref = np.zeros(3)
+
+    def references(k: int) -> None:
+        com_ref[:] = tracker.update(k * dt).com
+
+    def measure(k: int) -> None:
+        com_err[k] = np.linalg.norm(robot.com(robot.q) - com_ref)
+        arm_drift[k] = np.linalg.norm(_hands_in_pelvis(robot) - hands0, axis=1).max()
+        margin = read_foot_contacts(env.model, env.data, env.handles).margin_m
+        zmp_margin[k] = np.nan if margin is None else margin
+
+    fell, ticks, wall = _closed_loop(env, loop, recorder, n_ticks, before=references, after=measure)
+    com_err_max, arm_drift = float(np.max(com_err[:ticks])), float(np.max(arm_drift[:ticks]))
+    margins = zmp_margin[:ticks][~np.isnan(zmp_margin[:ticks])]  # ticks without any foot contact have none
+    zmp_margin = float(margins.min()) if margins.size else math.nan
     end = midpoint(*(Pose2D(p[0], p[1], p[3]) for p in (sole_pose4(controller, s) for s in ("left", "right"))))
-    sample = tracker.pattern.sample(k * dt)
+    sample = tracker.pattern.sample((ticks - 1) * dt)
     final_error = float(np.hypot(end.x - goal.x, end.y - goal.y))
     yaw_error = math.degrees(abs(math.atan2(math.sin(end.yaw - goal.yaw), math.cos(end.yaw - goal.yaw))))
     walk_time = max(pattern.t_end - gait.initial_hold_s - gait.initial_double_support_s
@@ -341,7 +353,7 @@ def run_walk(*, distance: float = 1.0, direction: str = "forward", turn_deg: flo
         "final_yaw_error_deg": yaw_error,
         "average_speed_mps": float(np.hypot(end.x - start.x, end.y - start.y)) / walk_time,
         "arm_drift_max_m": arm_drift,
-        "zmp_margin_min_m": None if math.isinf(zmp_margin) else zmp_margin,
+        "zmp_margin_min_m": None if math.isnan(zmp_margin) else zmp_margin,
         "com_tracking_error_max_m": com_err_max,
         "direction": direction,
         "turn_deg": turn_deg,

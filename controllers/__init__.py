@@ -1,4 +1,4 @@
-"""Whole-body control of the Unitree G1 23-DOF: Pinocchio model, tasks, QP, gait. Imports neither mujoco nor gymnasium."""
+"""Whole-body control of the Unitree G1 23-DOF: Pinocchio model, tasks, QP, gait (no mujoco, no gymnasium)."""
 
 from controllers.qp import QPConfig, WbcSolution, WholeBodyQP
 from controllers.robot_description import contact_frame_names, sole_frame_name

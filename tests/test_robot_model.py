@@ -96,3 +96,14 @@ def test_armature_validated_and_on_the_diagonal():
     assert np.abs(diff).max() < 1e-12
     with pytest.raises(ValueError, match="unknown joint 'elbow'"):
         G1WholeBodyModel(armature={"elbow": 0.1})
+
+
+def test_controllers_import_no_simulator():
+    """controllers/ is numpy + Pinocchio + QP solvers only: importing all of it loads neither mujoco nor gymnasium."""
+    import subprocess
+    import sys
+
+    code = ("import sys, controllers, controllers.gait, controllers.ik, controllers.locomotion, controllers.diagnostics;"
+            "bad = [m for m in ('mujoco', 'gymnasium') if m in sys.modules]; print(bad); sys.exit(1 if bad else 0)")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stdout + proc.stderr

@@ -103,7 +103,9 @@ def test_controllers_import_no_simulator():
     import subprocess
     import sys
 
-    code = ("import sys, controllers, controllers.gait, controllers.ik, controllers.locomotion, controllers.diagnostics;"
-            "bad = [m for m in ('mujoco', 'gymnasium') if m in sys.modules]; print(bad); sys.exit(1 if bad else 0)")
+    code = (
+        "import sys, controllers, controllers.gait, controllers.ik, controllers.locomotion, controllers.diagnostics;"
+        "bad = [m for m in ('mujoco', 'gymnasium') if m in sys.modules]; print(bad); sys.exit(1 if bad else 0)"
+    )
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert proc.returncode == 0, proc.stdout + proc.stderr

@@ -110,6 +110,7 @@ class G1WholeBodyModel:
             raise ValueError(f"expected q of shape ({self.nq},) and v of shape ({self.nv},), got {q.shape}, {v.shape}")
         m, d = self.model, self.data
         pin.computeAllTerms(m, d, q, v)  # M (upper triangle), nle, joint Jacobians, com, Jcom, energies
+        pin.computeCentroidalMapTimeVariation(m, d, q, v)  # Ag (6, nv) and dAg: centroidal momentum h = Ag v
         pin.centerOfMass(m, d, q, v, self._a0)  # second-order kinematics at qdd = 0: drifts in d.a, d.acom
         pin.updateFramePlacements(m, d)
         d.M[self._lower] = d.M.T[self._lower]  # CRBA fills the upper triangle only
@@ -214,6 +215,17 @@ class G1WholeBodyModel:
         """Drift J_com_dot v (3,): CoM acceleration at qdd = 0."""
         self._ensure(q, v)
         return self.data.acom[0].copy()
+
+    def centroidal_map(self, q: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Centroidal momentum matrix A_G (6, nv): ``[p; L] = A_G v``, linear then angular momentum about the CoM,
+        world axes."""
+        self._ensure(q)
+        return self.data.Ag.copy()
+
+    def centroidal_drift(self, q: NDArray[np.float64], v: NDArray[np.float64]) -> NDArray[np.float64]:
+        """``A_G_dot v`` (6,): the rate of the centroidal momentum at qdd = 0."""
+        self._ensure(q, v)
+        return self.data.dAg @ v
 
     def compute_com_with_load(
         self, q: NDArray[np.float64], mass: float, frame: str, offset: NDArray[np.float64]

@@ -19,7 +19,7 @@ from controllers.qp import QPConfig, WbcSolution, WholeBodyQP
 from controllers.robot_description import ACTUATED_JOINTS, FEET, HANDS, sole_frame_name
 from controllers.robot_model import G1WholeBodyModel
 from controllers.state import RobotState
-from controllers.tasks import CoMTask, FrameTask, OrientationTask, PostureTask, Task
+from controllers.tasks import AngularMomentumTask, CoMTask, FrameTask, OrientationTask, PostureTask, Task
 
 __all__ = ["TaskGains", "WbcConfig", "WholeBodyController"]
 
@@ -52,6 +52,8 @@ class WbcConfig:
     hand_orientation_scale: float = 0.0
     pelvis: TaskGains = TaskGains(kp=100.0, weight=10.0)
     posture: TaskGains = TaskGains(kp=10.0, weight=1.0)
+    #: Centroidal angular momentum damping (kp unused); weight 0 leaves the task out.
+    angular_momentum: TaskGains = TaskGains(kp=0.0, kd=10.0, weight=0.0)
     #: While a hand task is active, the posture stiffness (kp) of that arm's joints is scaled by this (damping is
     #: kept): the hand owns the arm and posture only damps its null space, instead of biasing the hand's steady
     #: state towards the nominal arm pose.

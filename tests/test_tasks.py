@@ -4,7 +4,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from controllers.tasks import CoMTask, FrameTask, OrientationTask, PostureTask
+from controllers.tasks import AngularMomentumTask, CoMTask, FrameTask, OrientationTask, PostureTask
 from controllers.trajectory import QuinticSegment, SO3Path
 from tests.conftest import random_state
 
@@ -32,6 +32,23 @@ def _rate(task, x0, x1, eps):
 def _tasks(robot):
     return [CoMTask(), FrameTask("left_rubber_hand"), FrameTask("right_sole"), OrientationTask("pelvis"),
             OrientationTask("torso_link"), PostureTask(robot.na)]
+
+
+def test_angular_momentum_task_matches_pinocchio_and_finite_differences(robot):
+    """L = A_G[3:] v is Pinocchio's centroidal angular momentum; its rate at qdd = 0 is the task's drift."""
+    q, v = random_state(robot, np.random.default_rng(40))
+    robot.update(q, v)
+    task = AngularMomentumTask()
+    _, e_dot, J, drift = task.error_terms(robot)
+    J, drift = J.copy(), drift.copy()
+    momentum = pin.computeCentroidalMomentum(robot.model, robot.model.createData(), q, v)
+    np.testing.assert_allclose(J @ v, momentum.angular, atol=1e-10)
+    np.testing.assert_allclose(e_dot, -momentum.angular, atol=1e-10)
+    eps = 1e-6
+    robot.update(pin.integrate(robot.model, q, v * eps), v)
+    J1 = task.error_terms(robot)[2]
+    np.testing.assert_allclose((J1 @ v - J @ v) / eps, drift, atol=2e-3 * (1 + np.abs(drift).max()))
+    np.testing.assert_allclose(robot.centroidal_drift(robot.q, v)[3:], task.error_terms(robot)[3], atol=1e-12)
 
 
 @pytest.mark.parametrize("index", range(6))

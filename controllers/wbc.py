@@ -19,7 +19,7 @@ from controllers.qp import QPConfig, WbcSolution, WholeBodyQP
 from controllers.robot_description import ACTUATED_JOINTS, FEET, HANDS, sole_frame_name
 from controllers.robot_model import G1WholeBodyModel
 from controllers.state import RobotState
-from controllers.tasks import AngularMomentumTask, CoMTask, FrameTask, OrientationTask, PostureTask, Task
+from controllers.tasks import CoMTask, FrameTask, OrientationTask, PostureTask, Task
 
 __all__ = ["TaskGains", "WbcConfig", "WholeBodyController"]
 

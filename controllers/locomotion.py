@@ -12,7 +12,9 @@ import pinocchio as pin
 from numpy.typing import NDArray
 
 from controllers.gait import GaitConfig, GaitSample, Pose2D, WalkingPattern
-from controllers.robot_description import FEET, sole_frame_name
+from controllers.gait.support import convex_hull
+from controllers.robot_description import FEET, foot_contact_points, sole_frame_name, sole_offset
+from controllers.tasks import DCMTask
 from controllers.wbc import WholeBodyController
 
 __all__ = ["GaitTracker", "sole_pose4"]
@@ -30,21 +32,42 @@ def sole_pose4(controller: WholeBodyController, side: str) -> NDArray[np.float64
 class GaitTracker:
     """Owns the current :class:`WalkingPattern` and writes its references into the controller each tick."""
 
-    def __init__(self, controller: WholeBodyController, config: GaitConfig | None = None, *,
-                 swing_weight_scale: float = 10.0) -> None:
+    def __init__(
+        self,
+        controller: WholeBodyController,
+        config: GaitConfig | None = None,
+        *,
+        swing_weight_scale: float = 10.0,
+        dcm_gain: float | None = None,
+    ) -> None:
         self.controller = controller
         self.config = config or GaitConfig(dt=controller.config.dt)
         self.swing_weight_scale = swing_weight_scale
+        self.dcm_gain = dcm_gain
         self.pattern: WalkingPattern | None = None
         self._pending: WalkingPattern | None = None
         self._foot_weight = controller.feet[FEET[0]].weights.copy()
+        # sole corners in the sole frame (xy), per side
+        self._corners = {foot.split("_")[0]: (foot_contact_points(foot) - sole_offset(foot))[:, :2] for foot in FEET}
 
     def start(self, t: float, goal: Pose2D) -> WalkingPattern:
         """Plan from the present stance and CoM (at rest) to ``goal``."""
         robot = self.controller.robot
-        self.pattern = WalkingPattern(self.config, sole_pose4(self.controller, "left"),
-                                      sole_pose4(self.controller, "right"), robot.com(robot.q), goal, t0=t)
+        self.pattern = WalkingPattern(
+            self.config,
+            sole_pose4(self.controller, "left"),
+            sole_pose4(self.controller, "right"),
+            robot.com(robot.q),
+            goal,
+            t0=t,
+        )
         self._pending = None
+        if self.dcm_gain is not None and not isinstance(self.controller.com, DCMTask):
+            old = self.controller.com
+            dcm = DCMTask(
+                com_height_m=self.pattern.com_height, dcm_gain=self.dcm_gain, kp_z=float(old.kp[2]), weight=old.weights
+            )
+            self.controller.replace_task(dcm)
         return self.pattern
 
     def set_goal(self, t: float, goal: Pose2D) -> float:
@@ -55,6 +78,16 @@ class GaitTracker:
         self._pending = self.pattern.replan(t, goal)
         return self._pending.t0
 
+    def support_polygon(self, sample: GaitSample):
+        """Hull (k, 2) of the sole corners of the feet the plan has in contact."""
+        points = []
+        for side, state in sample.feet.items():
+            if state.in_contact:
+                x, y, _, yaw = state.pose
+                R = np.array([[np.cos(yaw), -np.sin(yaw)], [np.sin(yaw), np.cos(yaw)]])
+                points.append(self._corners[side] @ R.T + [x, y])
+        return convex_hull(np.vstack(points))
+
     def done(self, t: float) -> bool:
         return self.pattern is not None and self._pending is None and self.pattern.done(t)
 
@@ -64,7 +97,10 @@ class GaitTracker:
             self.pattern, self._pending = self._pending, None
         s = self.pattern.sample(t)
         c = self.controller
-        c.com.set_reference(s.com, s.com_vel, s.com_acc)
+        if isinstance(c.com, DCMTask):
+            c.com.set_plan(s.com, s.com_vel, s.com_acc, s.zmp_ref, self.support_polygon(s))
+        else:
+            c.com.set_reference(s.com, s.com_vel, s.com_acc)
         yaws = []
         for side, state in s.feet.items():
             task = c.feet[_SIDE_TO_FOOT[side]]

@@ -19,7 +19,7 @@ from controllers.qp import QPConfig, WbcSolution, WholeBodyQP
 from controllers.robot_description import ACTUATED_JOINTS, FEET, HANDS, sole_frame_name
 from controllers.robot_model import G1WholeBodyModel
 from controllers.state import RobotState
-from controllers.tasks import CoMTask, FrameTask, OrientationTask, PostureTask, Task
+from controllers.tasks import AngularMomentumTask, CoMTask, FrameTask, OrientationTask, PostureTask, Task
 
 __all__ = ["TaskGains", "WbcConfig", "WholeBodyController"]
 
@@ -104,8 +104,13 @@ class WholeBodyController:
             "pelvis", kp=cfg.pelvis.kp, kd=cfg.pelvis.kd, weight=cfg.pelvis.weight, name="pelvis"
         )
         self.posture = PostureTask(robot.na, kp=cfg.posture.kp, kd=cfg.posture.kd, weight=cfg.posture.weight)
+        am = cfg.angular_momentum
+        self.angular_momentum = AngularMomentumTask(kd=10.0 if am.kd is None else am.kd, weight=am.weight)
+        self.angular_momentum.enabled = am.weight > 0
         self.tasks: dict[str, Task] = {
-            t.name: t for t in (self.com, *self.feet.values(), *self.hands.values(), self.pelvis, self.posture)
+            t.name: t
+            for t in (self.com, *self.feet.values(), *self.hands.values(), self.pelvis, self.posture,
+                      self.angular_momentum)
         }
         self._stance = (True, True)
         self._arm_joints = {
@@ -140,6 +145,14 @@ class WholeBodyController:
             if task.enabled:
                 kp[self._arm_joints[name]] *= self.config.reach_posture_scale
         self.posture.set_gains(kp, kd)
+
+    def replace_task(self, task: Task) -> None:
+        """Put ``task`` in place of the task of the same name (e.g. a DCM-driven CoM task for ``com``)."""
+        if task.name not in self.tasks:
+            raise ValueError(f"no task named {task.name!r} to replace; tasks: {list(self.tasks)}")
+        self.tasks[task.name] = task
+        if task.name == "com":
+            self.com = task
 
     def task(self, name: str) -> Task:
         try:

@@ -162,7 +162,7 @@ def run_stand(
     force = push_newtons * PUSH_DIRECTIONS[push_direction]
     com_ref = controller.com.position_ref.copy()
     feet0 = _feet_positions(controller)
-    dt = env.model.opt.timestep
+    dt = controller.config.dt  # the control period (one QP per tick)
     n_ticks = round(seconds / dt)
     com_err = np.zeros(n_ticks)
     feet_moved = np.zeros(n_ticks)
@@ -258,7 +258,7 @@ def run_reach(
     com_path = QuinticSegment.between(controller.com.position_ref, plan.com, reach_seconds)
     posture_path = QuinticSegment.between(q0[7:], plan.q[7:], reach_seconds)
     pelvis_rot = SO3Path(pelvis0, robot.fk_frame(plan.q, "pelvis").rotation, reach_seconds)
-    dt = env.model.opt.timestep
+    dt = controller.config.dt  # the control period (one QP per tick)
     n_ticks = round(seconds / dt)
     com_err = np.zeros(n_ticks)
     zero3 = np.zeros(3)
@@ -307,7 +307,7 @@ def run_walk(*, distance: float = 1.0, direction: str = "forward", turn_deg: flo
     if distance < 0 or settle_s < 0:
         raise ValueError("distance and settle_s must be >= 0")
     env, controller, loop = standing_setup(seed=seed, solver=solver, video=video)
-    dt = env.model.opt.timestep
+    dt = controller.config.dt  # the control period (one QP per tick)
     gait = gait or GaitConfig(dt=dt)
     if step_length is not None:
         if not (math.isfinite(step_length) and step_length > 0):

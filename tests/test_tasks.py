@@ -136,3 +136,29 @@ def test_so3_path_ends_and_angular_velocity():
     t, h = 0.6, 1e-6
     omega_fd = pin.log3(path.sample(t + h)[0] @ path.sample(t - h)[0].T) / (2 * h)
     np.testing.assert_allclose(path.sample(t)[1], omega_fd, atol=1e-6)
+
+
+def test_dcm_task_commands_a_pendulum_acceleration_inside_the_support(robot):
+    from controllers.gait.support import clamp_into, convex_hull, signed_distance
+    from controllers.tasks import DCMTask
+
+    q, v = random_state(robot, np.random.default_rng(50))
+    robot.update(q, v)
+    c, c_dot = robot.data.com[0].copy(), robot.data.vcom[0].copy()
+    task = DCMTask(com_height_m=0.7, dcm_gain=3.0, margin_m=0.01)
+    square = convex_hull(np.array([[c[0] - 0.1, c[1] - 0.1], [c[0] + 0.1, c[1] - 0.1], [c[0] + 0.1, c[1] + 0.1],
+                                   [c[0] - 0.1, c[1] + 0.1]]))
+    # reference = the present state: no DCM error, the commanded ZMP is the planned one
+    zmp = c[:2] + np.array([0.02, -0.03])
+    task.set_plan(c, c_dot, np.zeros(3), zmp, square)
+    term = task.compute(robot)
+    np.testing.assert_allclose(task.zmp_cmd, zmp, atol=1e-12)
+    omega2 = 9.81 / 0.7
+    np.testing.assert_allclose(term.rhs[:2] + robot.data.acom[0][:2], omega2 * (c[:2] - zmp), atol=1e-9)
+    # a large DCM error would ask for a ZMP far outside: it is clamped 1 cm inside the support
+    task.set_plan(c + np.array([0.5, 0.0, 0.0]), c_dot, np.zeros(3), zmp, square)
+    task.compute(robot)
+    assert signed_distance(task.zmp_cmd, square) == pytest.approx(0.01, abs=1e-6)
+    np.testing.assert_allclose(clamp_into(zmp, square, 0.01), zmp)
+    with pytest.raises(ValueError, match="dcm_gain"):
+        DCMTask(com_height_m=0.7, dcm_gain=0.5)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["convex_hull", "signed_distance"]
+__all__ = ["clamp_into", "convex_hull", "signed_distance"]
 
 
 def convex_hull(points: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -50,3 +50,22 @@ def signed_distance(point: NDArray[np.float64], hull: NDArray[np.float64]) -> fl
         return -dist
     inside = all((b[0] - a[0]) * (p[1] - a[1]) - (b[1] - a[1]) * (p[0] - a[0]) >= 0 for a, b in edges)
     return dist if inside else -dist
+
+
+def clamp_into(point: NDArray[np.float64], hull: NDArray[np.float64], margin: float = 0.0) -> NDArray[np.float64]:
+    """``point`` if it is at least ``margin`` inside the convex polygon ``hull`` (CCW), else the point on the
+    segment from ``point`` to the polygon's centroid that is ``margin`` inside (found by bisection)."""
+    p = np.asarray(point, dtype=float)
+    if len(hull) < 3 or signed_distance(p, hull) >= margin:
+        return p
+    centre = hull.mean(axis=0)
+    if signed_distance(centre, hull) < margin:
+        return centre
+    lo, hi = 0.0, 1.0  # fraction of the way from the centre to the point
+    for _ in range(30):
+        mid = 0.5 * (lo + hi)
+        if signed_distance(centre + mid * (p - centre), hull) >= margin:
+            lo = mid
+        else:
+            hi = mid
+    return centre + lo * (p - centre)

@@ -2,9 +2,19 @@
 
 from controllers.tasks.base import Task, TaskTerm
 from controllers.tasks.com import CoMTask
+from controllers.tasks.dcm import DCMTask
 from controllers.tasks.frame import FrameTask
 from controllers.tasks.momentum import AngularMomentumTask
 from controllers.tasks.orientation import OrientationTask
 from controllers.tasks.posture import PostureTask
 
-__all__ = ["AngularMomentumTask", "CoMTask", "FrameTask", "OrientationTask", "PostureTask", "Task", "TaskTerm"]
+__all__ = [
+    "AngularMomentumTask",
+    "CoMTask",
+    "DCMTask",
+    "FrameTask",
+    "OrientationTask",
+    "PostureTask",
+    "Task",
+    "TaskTerm",
+]

@@ -1,8 +1,10 @@
 """Drives the whole-body controller from a walking pattern: CoM, feet, stance, pelvis yaw, per tick.
 
-The stance foot holds its planned footprint; the swing foot tracks its trajectory with its task weight scaled up
-(``swing_weight_scale``) and its contact forces bounded to zero; the CoM follows the preview-control reference;
-the pelvis stays upright with the feet's mean yaw. A new goal is taken at the next step boundary.
+The stance foot holds its planned footprint; the swing foot tracks its trajectory (task weight scaled by
+``swing_weight_scale``: 1 by default; a stiffer swing foot makes the QP fight the stance foot and the CoM for it)
+with its contact forces bounded to zero; the CoM follows the preview-control reference (or DCM feedback on it, with
+``dcm_gain``); the pelvis stays upright with the feet's mean yaw; the waist and arms get stiffer posture gains. A new
+goal is taken at the next step boundary.
 """
 
 from __future__ import annotations
@@ -13,11 +15,14 @@ from numpy.typing import NDArray
 
 from controllers.gait import GaitConfig, GaitSample, Pose2D, WalkingPattern
 from controllers.gait.support import convex_hull
-from controllers.robot_description import FEET, foot_contact_points, sole_frame_name, sole_offset
+from controllers.robot_description import ACTUATED_JOINTS, FEET, foot_contact_points, sole_frame_name, sole_offset
 from controllers.tasks import DCMTask
-from controllers.wbc import WholeBodyController
+from controllers.wbc import TaskGains, WholeBodyController
 
 __all__ = ["GaitTracker", "sole_pose4"]
+
+#: Posture gains of the waist and arms while walking (the QP's default posture gains are for standing).
+UPPER_BODY_WALKING_POSTURE = TaskGains(kp=50.0, weight=10.0)
 
 _SIDE_TO_FOOT = {foot.split("_")[0]: foot for foot in FEET}
 
@@ -37,13 +42,15 @@ class GaitTracker:
         controller: WholeBodyController,
         config: GaitConfig | None = None,
         *,
-        swing_weight_scale: float = 10.0,
+        swing_weight_scale: float = 1.0,
         dcm_gain: float | None = None,
+        upper_body_posture: TaskGains | None = UPPER_BODY_WALKING_POSTURE,
     ) -> None:
         self.controller = controller
         self.config = config or GaitConfig(dt=controller.config.dt)
         self.swing_weight_scale = swing_weight_scale
         self.dcm_gain = dcm_gain
+        self.upper_body_posture = upper_body_posture
         self.pattern: WalkingPattern | None = None
         self._pending: WalkingPattern | None = None
         self._foot_weight = controller.feet[FEET[0]].weights.copy()
@@ -62,6 +69,8 @@ class GaitTracker:
             t0=t,
         )
         self._pending = None
+        if self.upper_body_posture is not None:
+            self._stiffen_upper_body(self.upper_body_posture)
         if self.dcm_gain is not None and not isinstance(self.controller.com, DCMTask):
             old = self.controller.com
             dcm = DCMTask(
@@ -77,6 +86,18 @@ class GaitTracker:
             return t
         self._pending = self.pattern.replan(t, goal)
         return self._pending.t0
+
+    def _stiffen_upper_body(self, gains: TaskGains) -> None:
+        """Posture gains of the waist and arms while walking: nothing else holds them, and a soft upper body is
+        what the QP would otherwise swing to help the CoM."""
+        posture = self.controller.posture
+        upper = [i for i, name in enumerate(ACTUATED_JOINTS) if not any(k in name for k in ("hip", "knee", "ankle"))]
+        kp, kd, w = posture.kp.copy(), posture.kd.copy(), posture.weights.copy()
+        kp[upper] = gains.kp
+        kd[upper] = 2.0 * np.sqrt(gains.kp) if gains.kd is None else gains.kd
+        w[upper] = gains.weight
+        posture.set_gains(kp, kd)
+        posture.set_weight(w)
 
     def support_polygon(self, sample: GaitSample):
         """Hull (k, 2) of the sole corners of the feet the plan has in contact."""

@@ -14,8 +14,9 @@ x for the other bounds), so the solver keeps its structure and warm starts survi
 
 Failure handling (the ``fallback`` field of :class:`WbcSolution`):
 
-1. the warm-started solve is checked every tick: solver status, finite values, EoM residual, bounds, runaway
-   accelerations. If it fails, the same QP is solved again from a cold start (``"cold_resolve"``);
+1. every tick is solved warm-started from the previous solution (from scratch when the contact set changed) and
+   checked: solver status, finite values, EoM residual, bounds, runaway accelerations. If that fails, the same QP
+   is solved again from a cold start (``"cold_resolve"``);
 2. if that fails too, the last good torque command is held (``"hold_last_tau"``; zero torque before any good
    solve). The torques sent are always finite and inside the limits.
 """
@@ -138,6 +139,7 @@ class WholeBodyQP:
 
         self.solver = make_solver(self.config.solver, self.n, self.n_eq, self.n_in)
         self._last_tau = np.zeros(na)
+        self._last_mask: NDArray[np.bool_] | None = None
 
     # ------------------------------------------------------------------ build
     def build(self, terms: list[TaskTerm], contact_mask: NDArray[np.bool_]) -> QPProblem:
@@ -184,8 +186,12 @@ class WholeBodyQP:
         """Build, solve warm, check, and fall back (cold re-solve, then hold the last torques) if needed."""
         mask = np.asarray(contact_mask, dtype=bool)
         problem = self.build(terms, mask)
+        # A contact switch changes which bounds are active: start that tick from scratch (by design, not a
+        # failure); a warm start from the other contact set misleads proxsuite's infeasibility detection.
+        warm = self._last_mask is not None and np.array_equal(mask, self._last_mask)
+        self._last_mask = mask
         t0 = time.perf_counter()
-        raw = self.solver.solve(problem, warm=True)
+        raw = self.solver.solve(problem, warm=warm)
         solve_ms = (time.perf_counter() - t0) * 1e3
         status, iterations = raw.status, raw.iterations
         fallback = None
@@ -245,3 +251,4 @@ class WholeBodyQP:
         """Forget the warm start and the last good torques (start of an episode)."""
         self.solver.reset()
         self._last_tau = np.zeros(self.na)
+        self._last_mask = None

@@ -42,12 +42,16 @@ class ProxsuiteSolver:
 
     name = "proxsuite"
 
-    def __init__(self, n: int, n_eq: int, n_in: int, *, eps_abs: float = 1e-9, max_iter: int = 200) -> None:
+    def __init__(self, n: int, n_eq: int, n_in: int, *, eps_abs: float = 1e-9, eps_primal_inf: float = 1e-8,
+                 max_iter: int = 200) -> None:
         import proxsuite
 
         self._proxqp = proxsuite.proxqp
         self.n, self.n_eq, self.n_in = n, n_eq, n_in
         self.eps_abs, self.max_iter = eps_abs, max_iter
+        # The default 1e-4 lets warm-started solves call feasible walking QPs primal infeasible (the problem is
+        # always feasible: qdd is free); a tighter certificate stops those false alarms.
+        self.eps_primal_inf = eps_primal_inf
         self._qp = None
         self._solved = self._proxqp.QPSolverOutput.PROXQP_SOLVED
         self._warm = self._proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
@@ -56,6 +60,7 @@ class ProxsuiteSolver:
         qp = self._proxqp.dense.QP(self.n, self.n_eq, self.n_in, True)
         s = qp.settings
         s.eps_abs, s.eps_rel, s.max_iter, s.verbose = self.eps_abs, 0.0, self.max_iter, False
+        s.eps_primal_inf = self.eps_primal_inf
         s.initial_guess = self._proxqp.InitialGuess.EQUALITY_CONSTRAINED_INITIAL_GUESS
         qp.init(p.H, p.g, p.A, p.b, p.C, p.l, p.u, p.l_box, p.u_box)
         return qp

@@ -124,10 +124,21 @@ def test_failed_cold_resolve_holds_last_torques(standing):
 def test_hold_before_any_good_solve_is_zero_torque(standing):
     ctrl, state = standing
     ctrl.qp.reset()
-    ctrl.qp.solver = _FailingSolver(ctrl.qp.solver, fail_warm=1, fail_cold=1)
+    # after a reset the first solve starts from scratch; that and the cold re-solve both fail
+    ctrl.qp.solver = _FailingSolver(ctrl.qp.solver, fail_cold=2)
     sol = ctrl.compute(state)
-    assert sol.fallback == "hold_last_tau"
+    assert sol.fallback == "hold_last_tau" and ctrl.qp.solver.calls == [False, False]
     np.testing.assert_array_equal(sol.tau, 0.0)
+
+
+def test_contact_switch_starts_from_scratch_without_counting_a_failure(standing):
+    ctrl, state = standing
+    ctrl.compute(state)
+    ctrl.qp.solver = _FailingSolver(ctrl.qp.solver)
+    ctrl.compute(state)
+    ctrl.set_stance(left=True, right=False)
+    sol = ctrl.compute(state)
+    assert ctrl.qp.solver.calls == [True, False] and sol.fallback is None
 
 
 def test_friction_pyramid_is_inside_the_cone():

@@ -358,8 +358,10 @@ def run_walk(*, distance: float = 1.0, direction: str = "forward", turn_deg: flo
         "direction": direction,
         "turn_deg": turn_deg,
     }
+    # The centre of pressure cannot leave the hull of the loaded points; it can sit on its edge (margin 0, up to
+    # rounding) when a foot pivots: that counts as inside here, and the margin is reported as measured.
     success = (not fell and sample.step_index == pattern.n_steps and final_error < 0.05 and yaw_error < 5.0
-               and zmp_margin > 0)
+               and zmp_margin >= -1e-9)
     return _shared("walk", seed, solver, env, loop, wall, success, fell, metrics)
 
 

@@ -24,6 +24,7 @@ from controllers.qp import QPConfig
 from controllers.robot_description import FEET, HANDS
 from controllers.trajectory import QuinticSegment, SO3Path
 from controllers.wbc import WbcConfig, WholeBodyController
+from g1_locomanip_env.config import SceneConfig
 from g1_locomanip_env.env import G1LocoManipEnv
 from g1_locomanip_env.measure import read_foot_contacts
 from g1_locomanip_env.wbc_loop import WbcLoop
@@ -57,9 +58,15 @@ class _Recorder:
             imageio.mimwrite(self.path, self.frames, fps=self.fps)
 
 
-def _closed_loop(env: G1LocoManipEnv, loop: WbcLoop, recorder: _Recorder, n_ticks: int, *,
-                 before: Callable[[int], None] | None = None,
-                 after: Callable[[int], None] | None = None) -> tuple[bool, int, float]:
+def _closed_loop(
+    env: G1LocoManipEnv,
+    loop: WbcLoop,
+    recorder: _Recorder,
+    n_ticks: int,
+    *,
+    before: Callable[[int], None] | None = None,
+    after: Callable[[int], None] | None = None,
+) -> tuple[bool, int, float]:
     """``n_ticks`` control ticks, each: ``before(k)`` (set references), controller tick, ``after(k)`` (measure),
     frame capture, one physics step; stops at a fall. Leaves the controller's model at the final state.
     Returns (fell, ticks run, wall time in s)."""
@@ -83,12 +90,34 @@ def _closed_loop(env: G1LocoManipEnv, loop: WbcLoop, recorder: _Recorder, n_tick
     return fell, k + 1, wall
 
 
+def open_floor_scene(distance_m: float = 50.0) -> SceneConfig:
+    """The nominal scene with the tables (and the box and target on them) moved ``distance_m`` further ahead, so a
+    walking test has open floor in every direction."""
+    scene = SceneConfig()
+
+    def moved(table):
+        return replace(table, near_edge_x_m=table.near_edge_x_m + distance_m)
+
+    return replace(
+        scene,
+        pick_table=moved(scene.pick_table),
+        place_table=moved(scene.place_table),
+        object_xy_m=(scene.object_xy_m[0] + distance_m, scene.object_xy_m[1]),
+        place_target_xy_m=(scene.place_target_xy_m[0] + distance_m, scene.place_target_xy_m[1]),
+    )
+
+
 def standing_setup(
-    *, seed: int = 0, solver: str = "proxsuite", video: Path | None = None, config: WbcConfig | None = None
+    *,
+    seed: int = 0,
+    solver: str = "proxsuite",
+    video: Path | None = None,
+    config: WbcConfig | None = None,
+    scene: SceneConfig | None = None,
 ) -> tuple[G1LocoManipEnv, WholeBodyController, WbcLoop]:
     """Env at the ``stand`` keyframe and a controller holding it: CoM, feet and pelvis at their start, posture =
     the stand pose, both feet in contact."""
-    env = G1LocoManipEnv(render_mode="rgb_array" if video else None)
+    env = G1LocoManipEnv(render_mode="rgb_array" if video else None, scene=scene)
     env.reset(seed=seed)
     config = config or WbcConfig()
     config = replace(config, qp=replace(config.qp, solver=solver), dt=env.model.opt.timestep)
@@ -290,11 +319,21 @@ def run_reach(
 WALK_DIRECTIONS = {"forward": (1.0, 0.0), "backward": (-1.0, 0.0), "left": (0.0, 1.0), "right": (0.0, -1.0)}
 
 
-def run_walk(*, distance: float = 1.0, direction: str = "forward", turn_deg: float = 0.0,
-             step_length: float | None = None, seed: int = 0, solver: str = "proxsuite", video: Path | None = None,
-             settle_s: float = 1.0, gait: GaitConfig | None = None) -> dict:
+def run_walk(
+    *,
+    distance: float = 1.0,
+    direction: str = "forward",
+    turn_deg: float = 0.0,
+    step_length: float | None = None,
+    seed: int = 0,
+    solver: str = "proxsuite",
+    video: Path | None = None,
+    settle_s: float = 1.0,
+    gait: GaitConfig | None = None,
+) -> dict:
     """Walk ``distance`` m in ``direction`` (in the start frame) while turning ``turn_deg``, stop in double
     support and settle for ``settle_s``. ``step_length`` (m per step) sets the limit for the chosen direction.
+    The walk is on open floor (:func:`open_floor_scene`).
 
     ZMP is measured from MuJoCo's foot-floor contact forces (centre of pressure) against the hull of the soles
     of the feet touching the floor.
@@ -306,7 +345,8 @@ def run_walk(*, distance: float = 1.0, direction: str = "forward", turn_deg: flo
             raise ValueError(f"{name} must be finite, got {value}")
     if distance < 0 or settle_s < 0:
         raise ValueError("distance and settle_s must be >= 0")
-    env, controller, loop = standing_setup(seed=seed, solver=solver, video=video)
+    # open floor: a 2 m walk forward would otherwise run into the table 1 m ahead (hands into its top)
+    env, controller, loop = standing_setup(seed=seed, solver=solver, video=video, scene=open_floor_scene())
     dt = controller.config.dt  # the control period (one QP per tick)
     gait = gait or GaitConfig(dt=dt)
     if step_length is not None:
@@ -343,8 +383,14 @@ def run_walk(*, distance: float = 1.0, direction: str = "forward", turn_deg: flo
     sample = tracker.pattern.sample((ticks - 1) * dt)
     final_error = float(np.hypot(end.x - goal.x, end.y - goal.y))
     yaw_error = math.degrees(abs(math.atan2(math.sin(end.yaw - goal.yaw), math.cos(end.yaw - goal.yaw))))
-    walk_time = max(pattern.t_end - gait.initial_hold_s - gait.initial_double_support_s
-                    - gait.final_double_support_s - gait.final_settle_s, 1e-9)
+    walk_time = max(
+        pattern.t_end
+        - gait.initial_hold_s
+        - gait.initial_double_support_s
+        - gait.final_double_support_s
+        - gait.final_settle_s,
+        1e-9,
+    )
     metrics = {
         "steps_taken": sample.step_index,
         "steps_planned": pattern.n_steps,
@@ -360,8 +406,13 @@ def run_walk(*, distance: float = 1.0, direction: str = "forward", turn_deg: flo
     }
     # The centre of pressure cannot leave the hull of the loaded points; it can sit on its edge (margin 0, up to
     # rounding) when a foot pivots: that counts as inside here, and the margin is reported as measured.
-    success = (not fell and sample.step_index == pattern.n_steps and final_error < 0.05 and yaw_error < 5.0
-               and zmp_margin >= -1e-9)
+    success = (
+        not fell
+        and sample.step_index == pattern.n_steps
+        and final_error < 0.05
+        and yaw_error < 5.0
+        and zmp_margin >= -1e-9
+    )
     return _shared("walk", seed, solver, env, loop, wall, success, fell, metrics)
 
 

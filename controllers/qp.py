@@ -101,11 +101,10 @@ class WholeBodyQP:
     """Builds and solves the QP above for a robot and its foot contacts."""
 
     def __init__(
-        self, robot: G1WholeBodyModel, contacts: FootContacts, config: QPConfig | None = None, dt: float = 0.002
+        self, robot: G1WholeBodyModel, contacts: FootContacts, config: QPConfig | None = None
     ) -> None:
         self.robot, self.contacts = robot, contacts
         self.config = config or QPConfig()
-        self.dt = dt
         nv, na, nc = robot.nv, robot.na, contacts.n_points
         nf = contacts.config.n_faces
         self.nv, self.na, self.nc = nv, na, nc

@@ -190,11 +190,6 @@ class G1WholeBodyModel:
         self._ensure(q, v)
         return self.drift_lwa(fid)
 
-    def frame_velocity(self, q: NDArray[np.float64], v: NDArray[np.float64], name: str) -> NDArray[np.float64]:
-        """Twist (6,) of frame ``name`` in LOCAL_WORLD_ALIGNED: [p_dot_w; omega_w]."""
-        fid = self.frame_id(name)
-        self._ensure(q, v)
-        return pin.getFrameVelocity(self.model, self.data, fid, _LWA).vector.copy()
 
     def com(self, q: NDArray[np.float64]) -> NDArray[np.float64]:
         """Centre of mass in the world (3,)."""
@@ -216,11 +211,6 @@ class G1WholeBodyModel:
         self._ensure(q, v)
         return self.data.acom[0].copy()
 
-    def centroidal_map(self, q: NDArray[np.float64]) -> NDArray[np.float64]:
-        """Centroidal momentum matrix A_G (6, nv): ``[p; L] = A_G v``, linear then angular momentum about the CoM,
-        world axes."""
-        self._ensure(q)
-        return self.data.Ag.copy()
 
     def centroidal_drift(self, q: NDArray[np.float64], v: NDArray[np.float64]) -> NDArray[np.float64]:
         """``A_G_dot v`` (6,): the rate of the centroidal momentum at qdd = 0."""

@@ -65,9 +65,6 @@ class QuinticSegment:
         a = (2 * c[2] + s * (6 * c[3] + s * (12 * c[4] + s * 20 * c[5]))) / T**2
         return p, v, a
 
-    @property
-    def end(self) -> NDArray[np.float64]:
-        return self.coeffs.sum(axis=0)
 
 
 class SO3Path:

@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import pinocchio as pin
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
 from controllers.contacts import ContactConfig, FootContacts
 from controllers.qp import QPConfig, WbcSolution, WholeBodyQP
@@ -81,7 +81,7 @@ class WholeBodyController:
         self.robot = robot
         self.config = cfg = config or WbcConfig()
         self.contacts = FootContacts(cfg.contacts)
-        self.qp = WholeBodyQP(robot, self.contacts, cfg.qp, dt=cfg.dt)
+        self.qp = WholeBodyQP(robot, self.contacts, cfg.qp)
         self.com = CoMTask(kp=cfg.com.kp, kd=cfg.com.kd, weight=cfg.com.weight)
         self.feet = {
             foot: FrameTask(
@@ -183,10 +183,3 @@ class WholeBodyController:
         terms = [task.compute(self.robot) for task in self.tasks.values() if task.enabled]
         return self.qp.solve(terms, self.contacts.point_mask(self._stance))
 
-    @staticmethod
-    def joint_vector(values: dict[str, float]) -> NDArray[np.float64]:
-        """A (na,) joint vector from ``{joint_name: value}`` (others 0)."""
-        unknown = set(values) - set(ACTUATED_JOINTS)
-        if unknown:
-            raise ValueError(f"unknown joints {sorted(unknown)}; valid: {list(ACTUATED_JOINTS)}")
-        return np.array([values.get(name, 0.0) for name in ACTUATED_JOINTS])

@@ -21,7 +21,7 @@ from controllers.gait import GaitConfig, Pose2D, midpoint
 from controllers.ik import whole_body_ik
 from controllers.locomotion import GaitTracker, sole_pose4
 from controllers.qp import QPConfig
-from controllers.robot_description import FEET, HANDS
+from controllers.robot_description import HANDS
 from controllers.trajectory import QuinticSegment, SO3Path
 from controllers.wbc import WbcConfig, WholeBodyController
 from g1_locomanip_env.config import SceneConfig
@@ -156,8 +156,7 @@ def _shared(
 
 
 def _feet_positions(controller: WholeBodyController) -> np.ndarray:
-    robot = controller.robot
-    return np.array([robot.fk_frame(robot.q, controller.feet[f].frame).translation for f in FEET])
+    return np.array([sole_pose4(controller, side)[:3] for side in ("left", "right")])
 
 
 def run_stand(

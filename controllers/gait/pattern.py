@@ -214,17 +214,8 @@ class WalkingPattern:
     def n_steps(self) -> int:
         return len(self.steps)
 
-    @property
-    def zmp_reference(self) -> NDArray[np.float64]:
-        return self._zmp_ref
 
-    @property
-    def times(self) -> NDArray[np.float64]:
-        return self._times
 
-    @property
-    def com_plan(self):
-        return self._com
 
     def done(self, t: float) -> bool:
         return t >= self.t_end

@@ -8,6 +8,15 @@ with ``n`` faces is the inner approximation of the Coulomb cone ``|f_t| <= mu fz
 so any force inside the pyramid is inside the true cone. Normal forces are bounded ``fz_min <= fz <= fz_max`` on
 active points and ``0 <= fz <= 0`` on inactive ones; with fz = 0 the pyramid forces fx = fy = 0 as well, so a
 contact switch changes bounds only, never the QP's dimensions.
+
+Centre of pressure: each foot's CoP ``c = sum_i fz_i p_i / sum_i fz_i`` must stay ``d`` metres inside every edge
+of its sole quadrilateral (inward normal ``n_e`` through corner ``a_e``). Multiplied by ``sum_i fz_i >= 0`` that
+is linear in the forces:
+
+    sum_i fz_i (n_e . (p_i - a_e) - d) >= 0,
+
+four rows per foot; a lifted foot has fz = 0 and satisfies them trivially. The ZMP of both feet together is a
+convex combination of the two CoPs, so it keeps the same margin inside the support polygon.
 """
 
 from __future__ import annotations
@@ -32,6 +41,7 @@ class ContactConfig:
     n_faces: int = 4
     fz_min_n: float = 1.0
     fz_max_n: float = 600.0
+    cop_margin_m: float = 0.01  # each foot's centre of pressure stays this far inside its sole
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.mu) and self.mu > 0):
@@ -42,6 +52,9 @@ class ContactConfig:
             raise ValueError(
                 f"ContactConfig needs 0 <= fz_min_n < fz_max_n < inf, got {self.fz_min_n}, {self.fz_max_n}"
             )
+        if not (math.isfinite(self.cop_margin_m) and 0 <= self.cop_margin_m < 0.025):
+            raise ValueError(f"ContactConfig.cop_margin_m must be in [0, 0.025) m (the sole is 5 cm wide), "
+                             f"got {self.cop_margin_m}")
 
 
 class FootContacts:
@@ -56,6 +69,10 @@ class FootContacts:
         theta = 2.0 * np.pi * np.arange(n) / n
         #: (n_faces, 3) rows of one point's pyramid: F f <= 0.
         self.pyramid = np.column_stack([np.cos(theta), np.sin(theta), np.full(n, -self.config.mu * np.cos(np.pi / n))])
+        # Sole corners of one foot, counter-clockwise seen from above (points are back-left, back-right,
+        # front-left, front-right: see robot_description.foot_contact_points).
+        self._ccw = np.array([1, 3, 2, 0])
+        self.n_cop_rows = self.n_points  # one row per sole edge, four edges per foot
 
     def point_mask(self, feet_in_contact: tuple[bool, bool]) -> NDArray[np.bool_]:
         """Which of the eight points are active, from ``(left, right)`` stance flags."""
@@ -65,6 +82,21 @@ class FootContacts:
         """Stacked point Jacobians (3 n_points, nv): linear rows in world axes, written into ``out``."""
         for i, frame in enumerate(self.frames):
             out[3 * i : 3 * i + 3] = robot.jacobian_lwa(robot.frame_id(frame))[:3]
+        return out
+
+    def cop_rows(self, robot: G1WholeBodyModel, out: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Coefficients (n_cop_rows, n_points) on the normal forces of the centre-of-pressure rows above (each
+        row >= 0), at the robot's current foot placements, written into ``out``."""
+        k = self.points_per_foot
+        d = self.config.cop_margin_m
+        out[:] = 0.0
+        for foot in range(len(FEET)):
+            idx = foot * k + self._ccw
+            p = np.array([robot.placement(robot.frame_id(self.frames[i])).translation[:2] for i in idx])
+            edge = np.roll(p, -1, axis=0) - p  # edge e runs from corner e to corner e+1 (ccw)
+            normal = np.column_stack([-edge[:, 1], edge[:, 0]]) / np.linalg.norm(edge, axis=1)[:, None]  # inward
+            # rows e, columns: every point of this foot
+            out[foot * k : foot * k + k, idx] = np.einsum("ed,eid->ei", normal, p[None, :, :] - p[:, None, :]) - d
         return out
 
     def friction_violation(self, forces: NDArray[np.float64], mask: NDArray[np.bool_]) -> float:

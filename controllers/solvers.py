@@ -2,7 +2,7 @@
 
 Problem form: ``min 1/2 x^T H x + g^T x  s.t.  A x = b,  l <= C x <= u,  l_box <= x <= u_box``.
 Each backend keeps its problem structure across ticks (dimensions never change) and warm-starts from the
-previous solution; ``warm=False`` discards that and solves from scratch.
+previous solution; ``warm=False`` discards that and solves from scratch; ``reset()`` also drops the workspace.
 """
 
 from __future__ import annotations
@@ -42,15 +42,15 @@ class ProxsuiteSolver:
 
     name = "proxsuite"
 
-    def __init__(self, n: int, n_eq: int, n_in: int, *, eps_abs: float = 1e-9, eps_primal_inf: float = 1e-8,
+    def __init__(self, n: int, n_eq: int, n_in: int, *, eps_abs: float = 1e-9, eps_primal_inf: float = 1e-12,
                  max_iter: int = 200) -> None:
         import proxsuite
 
         self._proxqp = proxsuite.proxqp
         self.n, self.n_eq, self.n_in = n, n_eq, n_in
         self.eps_abs, self.max_iter = eps_abs, max_iter
-        # The default 1e-4 lets warm-started solves call feasible walking QPs primal infeasible (the problem is
-        # always feasible: qdd is free); a tighter certificate stops those false alarms.
+        # The default 1e-4 lets warm-started solves call feasible walking QPs primal infeasible (20-55 per 2 m
+        # walk; the cold re-solve of the same QP then succeeds); 1e-8 still let 0-1 through, 1e-12 none measured.
         self.eps_primal_inf = eps_primal_inf
         self._qp = None
         self._solved = self._proxqp.QPSolverOutput.PROXQP_SOLVED
@@ -66,10 +66,12 @@ class ProxsuiteSolver:
         return qp
 
     def solve(self, p: QPProblem, *, warm: bool = True) -> RawSolution:
-        if warm and self._qp is not None:
-            self._qp.update(p.H, p.g, p.A, p.b, p.C, p.l, p.u, p.l_box, p.u_box, update_preconditioner=False)
-        else:
+        if self._qp is None:
             self._qp = self._new(p)
+        else:
+            if not warm:  # from scratch, in the same workspace (a new workspace costs ~0.4 ms more)
+                self._qp.settings.initial_guess = self._proxqp.InitialGuess.EQUALITY_CONSTRAINED_INITIAL_GUESS
+            self._qp.update(p.H, p.g, p.A, p.b, p.C, p.l, p.u, p.l_box, p.u_box, update_preconditioner=False)
         self._qp.solve()
         # NOTE: the default initial guess is EQUALITY_CONSTRAINED; warm starts must be asked for explicitly, and
         # only once there is a previous result (asking before the first solve crashes proxsuite 0.8).

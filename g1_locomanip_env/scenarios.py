@@ -335,7 +335,9 @@ def run_walk(
     The walk is on open floor (:func:`open_floor_scene`).
 
     ZMP is measured from MuJoCo's foot-floor contact forces (centre of pressure) against the hull of the soles
-    of the feet touching the floor.
+    of the feet touching the floor, on the ticks the feet carry at least half the robot's weight (the first few
+    ticks after reset, while the robot settles onto the floor from zero penetration, carry less and have no
+    meaningful ZMP; their count is reported as ``zmp_unsupported_ticks``).
     """
     if direction not in WALK_DIRECTIONS:
         raise ValueError(f"direction must be one of {list(WALK_DIRECTIONS)}, got {direction!r}")
@@ -364,6 +366,7 @@ def run_walk(
     n_ticks = round((pattern.t_end + settle_s) / dt)
     com_err, arm_drift, zmp_margin = (np.full(n_ticks, np.nan) for _ in range(3))
     com_ref = np.zeros(3)
+    weight = robot.total_mass * float(np.linalg.norm(robot.gravity))
 
     def references(k: int) -> None:
         com_ref[:] = tracker.update(k * dt).com
@@ -371,12 +374,13 @@ def run_walk(
     def measure(k: int) -> None:
         com_err[k] = np.linalg.norm(robot.com(robot.q) - com_ref)
         arm_drift[k] = np.linalg.norm(_hands_in_pelvis(robot) - hands0, axis=1).max()
-        margin = read_foot_contacts(env.model, env.data, env.handles).margin_m
-        zmp_margin[k] = np.nan if margin is None else margin
+        reading = read_foot_contacts(env.model, env.data, env.handles)
+        if reading.normal_force_n >= 0.5 * weight:
+            zmp_margin[k] = reading.margin_m
 
     fell, ticks, wall = _closed_loop(env, loop, recorder, n_ticks, before=references, after=measure)
     com_err_max, arm_drift = float(np.max(com_err[:ticks])), float(np.max(arm_drift[:ticks]))
-    margins = zmp_margin[:ticks][~np.isnan(zmp_margin[:ticks])]  # ticks without any foot contact have none
+    margins = zmp_margin[:ticks][~np.isnan(zmp_margin[:ticks])]
     zmp_margin = float(margins.min()) if margins.size else math.nan
     end = midpoint(*(Pose2D(p[0], p[1], p[3]) for p in (sole_pose4(controller, s) for s in ("left", "right"))))
     sample = tracker.pattern.sample((ticks - 1) * dt)
@@ -399,18 +403,17 @@ def run_walk(
         "average_speed_mps": float(np.hypot(end.x - start.x, end.y - start.y)) / walk_time,
         "arm_drift_max_m": arm_drift,
         "zmp_margin_min_m": None if math.isnan(zmp_margin) else zmp_margin,
+        "zmp_unsupported_ticks": int(ticks - margins.size),
         "com_tracking_error_max_m": com_err_max,
         "direction": direction,
         "turn_deg": turn_deg,
     }
-    # The centre of pressure cannot leave the hull of the loaded points; it can sit on its edge (margin 0, up to
-    # rounding) when a foot pivots: that counts as inside here, and the margin is reported as measured.
     success = (
         not fell
         and sample.step_index == pattern.n_steps
         and final_error < 0.05
         and yaw_error < 5.0
-        and zmp_margin >= -1e-9
+        and zmp_margin > 0.0
     )
     return _shared("walk", seed, solver, env, loop, wall, success, fell, metrics)
 

@@ -34,6 +34,26 @@ def _check_physics(ctrl, sol, state):
     assert np.all(np.hypot(f[active, 0], f[active, 1]) <= mu * f[active, 2] + 1e-6)
     assert np.all(f[active, 2] >= ctrl.contacts.config.fz_min_n - 1e-6)
     np.testing.assert_allclose(f[~active], 0.0, atol=1e-6)
+    _check_centres_of_pressure(ctrl, sol)
+
+
+def _check_centres_of_pressure(ctrl, sol):
+    """Each loaded foot's CoP lies at least the configured margin inside the hull of its sole points."""
+    from controllers.gait.support import convex_hull, signed_distance
+
+    robot, contacts = ctrl.robot, ctrl.contacts
+    points = np.array([robot.placement(robot.frame_id(n)).translation[:2] for n in contacts.frames])
+    fz = sol.f_contacts[:, 2]
+    k = contacts.points_per_foot
+    margins = []
+    for foot in range(2):
+        idx = slice(foot * k, foot * k + k)
+        if fz[idx].sum() < 1.0:
+            continue
+        cop = fz[idx] @ points[idx] / fz[idx].sum()
+        margins.append(signed_distance(cop, convex_hull(points[idx])))
+        assert margins[-1] >= contacts.config.cop_margin_m - 1e-6
+    return min(margins)
 
 
 def test_qp_at_rest_supports_the_weight(standing):
@@ -59,6 +79,33 @@ def test_single_stance_keeps_dimensions_and_zeroes_swing_forces(standing):
     _check_physics(ctrl, sol, state)
     with pytest.raises(ValueError, match="at least one foot"):
         ctrl.set_stance(False, False)
+
+
+@pytest.mark.parametrize("direction", [(0.0, 1.0), (0.0, -1.0), (1.0, 0.0), (-1.0, 0.0)])
+def test_centre_of_pressure_margin_holds_against_a_large_com_demand(standing, direction):
+    """A CoM acceleration of ~10 m/s^2 sideways or forward needs a CoP far outside the feet: the QP gives up
+    CoM tracking rather than the CoP margin (or the friction cone, or the EoM)."""
+    ctrl, state = standing
+    ctrl.set_stance(left=True, right=False)
+    ctrl.robot.update(state.q, state.v)
+    c = ctrl.robot.com(state.q)
+    ctrl.com.set_reference(c + 0.1 * np.array([*direction, 0.0]))
+    sol = ctrl.compute(state)
+    assert sol.fallback is None
+    _check_physics(ctrl, sol, state)  # includes the CoP check
+    # the margin constraint is active: the stance CoP sits on the shrunk sole's edge
+    assert _check_centres_of_pressure(ctrl, sol) == pytest.approx(ctrl.contacts.config.cop_margin_m, abs=1e-5)
+    ctrl.set_stance(left=True, right=True)
+    sol = ctrl.compute(state)
+    assert sol.fallback is None
+    _check_physics(ctrl, sol, state)
+
+
+def test_cop_margin_is_validated():
+    with pytest.raises(ValueError, match="cop_margin_m"):
+        ContactConfig(cop_margin_m=0.03)
+    with pytest.raises(ValueError, match="cop_margin_m"):
+        ContactConfig(cop_margin_m=-0.001)
 
 
 def test_osqp_agrees_with_proxsuite(standing, env):

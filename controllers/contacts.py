@@ -27,7 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from controllers.robot_description import FEET, contact_frame_names
+from controllers.robot_description import FEET, contact_frame_names, foot_contact_points
 from controllers.robot_model import G1WholeBodyModel
 
 __all__ = ["ContactConfig", "FootContacts"]
@@ -73,6 +73,8 @@ class FootContacts:
         # front-left, front-right: see robot_description.foot_contact_points).
         self._ccw = np.array([1, 3, 2, 0])
         self.n_cop_rows = self.n_points  # one row per sole edge, four edges per foot
+        #: (n_cop_rows, n_points) centre-of-pressure rows on the normal forces: cop_rows @ fz >= 0.
+        self.cop_rows = self._cop_rows()
 
     def point_mask(self, feet_in_contact: tuple[bool, bool]) -> NDArray[np.bool_]:
         """Which of the eight points are active, from ``(left, right)`` stance flags."""
@@ -84,20 +86,19 @@ class FootContacts:
             out[3 * i : 3 * i + 3] = robot.jacobian_lwa(robot.frame_id(frame))[:3]
         return out
 
-    def cop_rows(self, robot: G1WholeBodyModel, out: NDArray[np.float64]) -> NDArray[np.float64]:
-        """Coefficients (n_cop_rows, n_points) on the normal forces of the centre-of-pressure rows above (each
-        row >= 0), at the robot's current foot placements, written into ``out``."""
-        k = self.points_per_foot
-        d = self.config.cop_margin_m
-        out[:] = 0.0
-        for foot in range(len(FEET)):
-            idx = foot * k + self._ccw
-            p = np.array([robot.placement(robot.frame_id(self.frames[i])).translation[:2] for i in idx])
-            edge = np.roll(p, -1, axis=0) - p  # edge e runs from corner e to corner e+1 (ccw)
+    def _cop_rows(self) -> NDArray[np.float64]:
+        """Coefficients (n_cop_rows, n_points) of the centre-of-pressure rows above on the normal forces (each
+        row >= 0). They depend only on distances within the sole, so they are constant: computed once in the
+        foot frame (for a flat foot that is the same as in the world)."""
+        k, d = self.points_per_foot, self.config.cop_margin_m
+        rows = np.zeros((self.n_points, self.n_points))
+        for j, foot in enumerate(FEET):
+            p = foot_contact_points(foot)[self._ccw, :2]
+            edge = np.roll(p, -1, axis=0) - p  # edge e runs from corner e to corner e + 1, counter-clockwise
             normal = np.column_stack([-edge[:, 1], edge[:, 0]]) / np.linalg.norm(edge, axis=1)[:, None]  # inward
-            # rows e, columns: every point of this foot
-            out[foot * k : foot * k + k, idx] = np.einsum("ed,eid->ei", normal, p[None, :, :] - p[:, None, :]) - d
-        return out
+            dist = np.einsum("ed,eid->ei", normal, p[None, :, :] - p[:, None, :])  # point i from edge e
+            rows[j * k : (j + 1) * k, j * k + self._ccw] = dist - d
+        return rows
 
     def friction_violation(self, forces: NDArray[np.float64], mask: NDArray[np.bool_]) -> float:
         """Largest violation (N) of the true Coulomb cone |f_t| <= mu fz and of fz >= 0 over active points, and

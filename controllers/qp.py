@@ -143,8 +143,9 @@ class WholeBodyQP:
         self.u_box = np.full(self.n, _INF)
         self._qdd_joints = slice(nv - na, nv)
         self._fz = np.arange(nv + 2, self.n, 3)
+        self.C[self._cop_rows, self._fz] = contacts.cop_rows
+        self._last_built_mask: NDArray[np.bool_] | None = None
         self._E = self.C[self._tau_rows]  # view: tau = E y + h_a
-        self._cop = np.zeros((contacts.n_cop_rows, nc))
         self._Jc = np.zeros((3 * nc, nv))
         self._f_diag = np.arange(nv, self.n)
 
@@ -170,7 +171,6 @@ class WholeBodyQP:
         E, h_a = self._E, h[nb:]
         E[:, :nv] = M[nb:]
         E[:, self._f] = -Jc[:, nb:].T
-        self.C[self._cop_rows, self._fz] = self.contacts.cop_rows(robot, self._cop)
         tau_max = robot.tau_max
         self.l[self._tau_rows], self.u[self._tau_rows] = -tau_max - h_a, tau_max - h_a
 
@@ -184,12 +184,26 @@ class WholeBodyQP:
         self.g[:nv] -= Jw @ rhs
 
         mask = np.asarray(contact_mask, dtype=bool)
-        ccfg = self.contacts.config
-        self.l_box[self._fz] = ccfg.fz_min_n * mask
-        self.u_box[self._fz] = ccfg.fz_max_n * mask
+        if self._last_built_mask is None or not np.array_equal(mask, self._last_built_mask):
+            self._set_contact_bounds(mask)
         lo, hi = self._joint_acceleration_bounds(q[7:], v[6:])
         self.l_box[self._qdd_joints], self.u_box[self._qdd_joints] = lo, hi
         return QPProblem(self.H, self.g, self.A, self.b, self.C, self.l, self.u, self.l_box, self.u_box)
+
+    def _set_contact_bounds(self, mask: NDArray[np.bool_]) -> None:
+        """Active points: fz_min <= fz <= fz_max, their pyramid rows and their foot's CoP rows on. Inactive
+        points: all three force components boxed to zero and their rows switched off (infinite bounds), so no
+        redundant constraint is active at f = 0 (degenerate multipliers slow the solver down)."""
+        ccfg, nf, k = self.contacts.config, self.contacts.config.n_faces, self.contacts.points_per_foot
+        f_lo, f_hi = self.l_box[self._f].reshape(self.nc, 3), self.u_box[self._f].reshape(self.nc, 3)
+        f_lo[:] = np.where(mask[:, None], [-_INF, -_INF, ccfg.fz_min_n], 0.0)
+        f_hi[:] = np.where(mask[:, None], [_INF, _INF, ccfg.fz_max_n], 0.0)
+        self.l_box[self._f], self.u_box[self._f] = f_lo.ravel(), f_hi.ravel()
+        friction = np.repeat(mask, nf)
+        self.u[: self.n_friction] = np.where(friction, 0.0, _INF)
+        foot_on = mask.reshape(-1, k).any(axis=1)
+        self.l[self._cop_rows] = np.where(np.repeat(foot_on, k), 0.0, -_INF)
+        self._last_built_mask = mask.copy()
 
     def _joint_acceleration_bounds(self, qj: NDArray[np.float64], vj: NDArray[np.float64]):
         """|qdd| <= qdd_max, and constant acceleration over the horizon T keeps q inside the (margined) limits:

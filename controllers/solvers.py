@@ -43,12 +43,17 @@ class ProxsuiteSolver:
     name = "proxsuite"
 
     def __init__(self, n: int, n_eq: int, n_in: int, *, eps_abs: float = 1e-9, eps_primal_inf: float = 1e-12,
-                 max_iter: int = 200) -> None:
+                 max_iter: int = 100, mu_in: float = 1e-2, mu_eq: float = 1e-3) -> None:
         import proxsuite
 
         self._proxqp = proxsuite.proxqp
         self.n, self.n_eq, self.n_in = n, n_eq, n_in
         self.eps_abs, self.max_iter = eps_abs, max_iter
+        # Warm starts reuse x, y, z but restart the augmented-Lagrangian penalties from these values: left to
+        # themselves they keep shrinking from tick to tick down to mu_min (1e-8 / 1e-9), where a warm solve after
+        # a fast change of the QP ran into max_iter (2-3 times per walk, up to 900 iterations); restarted, the
+        # worst walking tick needs ~40.
+        self.mu_in, self.mu_eq = mu_in, mu_eq
         # The default 1e-4 lets warm-started solves call feasible walking QPs primal infeasible (20-55 per 2 m
         # walk; the cold re-solve of the same QP then succeeds); 1e-8 still let 0-1 through, 1e-12 none measured.
         self.eps_primal_inf = eps_primal_inf
@@ -71,7 +76,10 @@ class ProxsuiteSolver:
         else:
             if not warm:  # from scratch, in the same workspace (a new workspace costs ~0.4 ms more)
                 self._qp.settings.initial_guess = self._proxqp.InitialGuess.EQUALITY_CONSTRAINED_INITIAL_GUESS
-            self._qp.update(p.H, p.g, p.A, p.b, p.C, p.l, p.u, p.l_box, p.u_box, update_preconditioner=False)
+            self._qp.update(
+                p.H, p.g, p.A, p.b, p.C, p.l, p.u, p.l_box, p.u_box,
+                update_preconditioner=False, mu_in=self.mu_in, mu_eq=self.mu_eq,
+            )
         self._qp.solve()
         # NOTE: the default initial guess is EQUALITY_CONSTRAINED; warm starts must be asked for explicitly, and
         # only once there is a previous result (asking before the first solve crashes proxsuite 0.8).

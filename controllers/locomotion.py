@@ -90,14 +90,12 @@ class GaitTracker:
     def _stiffen_upper_body(self, gains: TaskGains) -> None:
         """Posture gains of the waist and arms while walking: nothing else holds them, and a soft upper body is
         what the QP would otherwise swing to help the CoM."""
-        posture = self.controller.posture
+        kp, kd, w = self.controller.posture_gains
         upper = [i for i, name in enumerate(ACTUATED_JOINTS) if not any(k in name for k in ("hip", "knee", "ankle"))]
-        kp, kd, w = posture.kp.copy(), posture.kd.copy(), posture.weights.copy()
         kp[upper] = gains.kp
         kd[upper] = 2.0 * np.sqrt(gains.kp) if gains.kd is None else gains.kd
         w[upper] = gains.weight
-        posture.set_gains(kp, kd)
-        posture.set_weight(w)
+        self.controller.set_posture_gains(kp, kd, w)
 
     def support_polygon(self, sample: GaitSample):
         """Hull (k, 2) of the sole corners of the feet the plan has in contact."""

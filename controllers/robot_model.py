@@ -34,9 +34,12 @@ from controllers.robot_description import (
     sole_offset,
 )
 
-__all__ = ["G1WholeBodyModel"]
+__all__ = ["PAYLOAD_FRAME", "PAYLOAD_HAND", "G1WholeBodyModel"]
 
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+#: The hand that grasps, and an operational frame on it at the held payload's CoM (at the hand without one).
+PAYLOAD_HAND = "left_rubber_hand"
+PAYLOAD_FRAME = "left_payload"
 
 
 class G1WholeBodyModel:
@@ -55,6 +58,7 @@ class G1WholeBodyModel:
         if joint_names != ACTUATED_JOINTS:
             raise RuntimeError(f"unexpected joint order in the G1 description: {joint_names}")
         self._add_foot_frames(model)
+        self._add_payload_frame(model)
         if armature:
             for name, value in armature.items():
                 if name not in ACTUATED_JOINTS:
@@ -85,6 +89,8 @@ class G1WholeBodyModel:
         self._q_view.flags.writeable = self._v_view.flags.writeable = False
         self._a0 = np.zeros(self.nv)
         self._lower = np.tril_indices(self.nv, -1)
+        self._robot_mass = self.total_mass
+        self._payload: tuple[int, pin.Inertia] | None = None  # (joint id, the joint's own inertia before)
 
     @staticmethod
     def _add_foot_frames(model: pin.Model) -> None:
@@ -96,6 +102,13 @@ class G1WholeBodyModel:
             for name, offset in points.items():
                 placement = frame.placement * pin.SE3(np.eye(3), np.asarray(offset, dtype=float))
                 model.addFrame(pin.Frame(name, frame.parentJoint, parent, placement, pin.FrameType.OP_FRAME))
+
+    @staticmethod
+    def _add_payload_frame(model: pin.Model) -> None:
+        """``PAYLOAD_FRAME`` on the grasping hand: at the hand until a payload is attached, then at its CoM."""
+        parent = model.getFrameId(PAYLOAD_HAND)
+        frame = model.frames[parent]
+        model.addFrame(pin.Frame(PAYLOAD_FRAME, frame.parentJoint, parent, frame.placement, pin.FrameType.OP_FRAME))
 
     # ------------------------------------------------------------------ state
     def neutral(self) -> NDArray[np.float64]:
@@ -217,10 +230,64 @@ class G1WholeBodyModel:
         self._ensure(q, v)
         return self.data.dAg @ v
 
+    # ------------------------------------------------------------------ payload
+    @property
+    def payload_mass(self) -> float:
+        """Mass (kg) of the attached payload, 0 without one."""
+        return self.total_mass - self._robot_mass
+
+    def attach_payload(
+        self,
+        frame: str,
+        mass: float,
+        com_offset: NDArray[np.float64],
+        inertia: NDArray[np.float64] | None = None,
+    ) -> None:
+        """Make a grasped body part of the link that holds it: its mass ``mass`` (kg), CoM at ``com_offset`` (m,
+        in ``frame``'s axes) and rotational inertia ``inertia`` (3, 3) about its CoM (frame axes; default a point
+        mass) are added to the inertia of ``frame``'s parent joint. Every dynamic quantity (M, h, CoM, centroidal
+        momentum) then includes it, so the QP plans with the load. One payload at a time; the state must be
+        updated again (``update``) before the next read."""
+        if self._payload is not None:
+            raise ValueError("a payload is already attached; detach_payload() first")
+        if frame != PAYLOAD_HAND:
+            raise ValueError(f"a payload can be attached to {PAYLOAD_HAND!r} only, got {frame!r}")
+        if not (np.isfinite(mass) and mass > 0):
+            raise ValueError(f"payload mass must be finite and > 0 kg, got {mass}")
+        offset = np.asarray(com_offset, dtype=float)
+        I = np.zeros((3, 3)) if inertia is None else np.asarray(inertia, dtype=float)
+        if offset.shape != (3,) or I.shape != (3, 3) or not (np.isfinite(offset).all() and np.isfinite(I).all()):
+            raise ValueError(f"com_offset must be (3,) and inertia (3, 3), finite; got {offset.shape}, {I.shape}")
+        f = self.model.frames[self.frame_id(frame)]
+        joint = f.parentJoint
+        load = f.placement.act(pin.Inertia(float(mass), offset, I))  # in the joint frame
+        self._payload = (joint, pin.Inertia(self.model.inertias[joint]))
+        self.model.inertias[joint] = self.model.inertias[joint] + load
+        pf = self.model.frames[self.frame_id(PAYLOAD_FRAME)]
+        pf.placement = f.placement * pin.SE3(np.eye(3), offset)
+        self.model.frames[self.frame_id(PAYLOAD_FRAME)] = pf
+        self.total_mass = self._robot_mass + float(mass)
+        self._q[:] = np.nan  # cached state is stale
+
+    def detach_payload(self) -> None:
+        """Undo :meth:`attach_payload` (no-op without a payload)."""
+        if self._payload is None:
+            return
+        joint, original = self._payload
+        self.model.inertias[joint] = original
+        pf = self.model.frames[self.frame_id(PAYLOAD_FRAME)]
+        pf.placement = self.model.frames[self.frame_id(PAYLOAD_HAND)].placement
+        self.model.frames[self.frame_id(PAYLOAD_FRAME)] = pf
+        self._payload = None
+        self.total_mass = self._robot_mass
+        self._q[:] = np.nan
+
     def compute_com_with_load(
         self, q: NDArray[np.float64], mass: float, frame: str, offset: NDArray[np.float64]
     ) -> NDArray[np.float64]:
-        """CoM (3,) of the robot plus a point mass ``mass`` (kg) held at ``offset`` (m, in ``frame``'s axes)."""
+        """CoM (3,) of the robot plus a point mass ``mass`` (kg) held at ``offset`` (m, in ``frame``'s axes): where
+        the CoM task's target goes when a load of that mass is grasped there (equal to :meth:`com` after
+        :meth:`attach_payload` with the same load)."""
         if not np.isfinite(mass) or mass < 0:
             raise ValueError(f"mass must be finite and >= 0 kg, got {mass}")
         offset = np.asarray(offset, dtype=float)

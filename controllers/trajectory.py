@@ -3,6 +3,10 @@
 ``p(s) = sum_k c_k s^k`` on ``s = t / T`` in [0, 1]; with zero end velocities and accelerations this is the
 minimum-jerk profile ``p0 + (p1 - p0)(10 s^3 - 15 s^4 + 6 s^5)``. Time is clamped to [0, T]: before the start
 and after the end, ``sample`` returns the boundary conditions there.
+
+Rotations: :class:`SO3Path` turns about one fixed axis with a quintic time law, and :class:`SE3Segment` pairs it
+with a quintic in position (the hand references of the state machine). Pure numpy (no Pinocchio) so the state
+machine that uses them stays free of the rigid-body library.
 """
 
 from __future__ import annotations
@@ -10,10 +14,41 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import pinocchio as pin
 from numpy.typing import ArrayLike, NDArray
 
-__all__ = ["QuinticSegment", "SO3Path"]
+__all__ = ["QuinticSegment", "SE3Segment", "SO3Path", "so3_exp", "so3_log"]
+
+
+def _hat(w: NDArray[np.float64]) -> NDArray[np.float64]:
+    return np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
+
+
+def so3_exp(w: ArrayLike) -> NDArray[np.float64]:
+    """Rotation matrix of the rotation vector ``w`` (Rodrigues)."""
+    w = np.asarray(w, dtype=float)
+    theta = float(np.linalg.norm(w))
+    K = _hat(w)
+    if theta < 1e-8:
+        return np.eye(3) + K + 0.5 * K @ K
+    return np.eye(3) + np.sin(theta) / theta * K + (1.0 - np.cos(theta)) / theta**2 * K @ K
+
+
+def so3_log(R: ArrayLike) -> NDArray[np.float64]:
+    """Rotation vector of the rotation matrix ``R`` (angle in [0, pi])."""
+    R = np.asarray(R, dtype=float)
+    cos = np.clip(0.5 * (np.trace(R) - 1.0), -1.0, 1.0)
+    theta = float(np.arccos(cos))
+    v = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+    if theta < 1e-6:
+        return 0.5 * v
+    if np.pi - theta < 1e-4:  # near pi the antisymmetric part vanishes: axis from the symmetric part
+        B = 0.5 * (R + np.eye(3))
+        axis = B[np.argmax(np.diag(B))]
+        axis = axis / np.linalg.norm(axis)
+        if axis @ v < 0:
+            axis = -axis
+        return theta * axis
+    return theta / (2.0 * np.sin(theta)) * v
 
 
 @dataclass(frozen=True)
@@ -73,10 +108,36 @@ class SO3Path:
 
     def __init__(self, R0: NDArray[np.float64], R1: NDArray[np.float64], duration: float) -> None:
         self.R0 = np.array(R0, dtype=float)
-        self.axis_angle = pin.log3(self.R0.T @ np.asarray(R1, dtype=float))  # in R0's axes
+        self.axis_angle = so3_log(self.R0.T @ np.asarray(R1, dtype=float))  # in R0's axes
         self._s = QuinticSegment.between(np.zeros(1), np.ones(1), duration)
 
     def sample(self, t: float) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
         s, sd, sdd = (x[0] for x in self._s.sample(t))
         w = self.R0 @ self.axis_angle  # the axis is fixed in the world too: R0 exp(s w0) keeps R0 w0 invariant
-        return self.R0 @ pin.exp3(s * self.axis_angle), sd * w, sdd * w
+        return self.R0 @ so3_exp(s * self.axis_angle), sd * w, sdd * w
+
+
+class SE3Segment:
+    """A pose path over ``duration``: quintic (minimum-jerk, zero end velocity and acceleration) in position
+    from ``p0`` to ``p1`` and :class:`SO3Path` from ``R0`` to ``R1``, on the same time law.
+
+    ``sample(t)`` gives ``(p, R, v, w, a, dw)``: position, rotation, linear and angular velocity and acceleration
+    (world axes), clamped to [0, duration]."""
+
+    def __init__(
+        self, p0: ArrayLike, R0: ArrayLike, p1: ArrayLike, R1: ArrayLike, duration: float
+    ) -> None:
+        self.duration = float(duration)
+        self.position = QuinticSegment.between(p0, p1, duration)
+        self.rotation = SO3Path(np.asarray(R0, dtype=float), np.asarray(R1, dtype=float), duration)
+
+    @property
+    def end(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Final ``(p1, R1)``."""
+        p, R, *_ = self.sample(self.duration)
+        return p, R
+
+    def sample(self, t: float):
+        p, v, a = self.position.sample(t)
+        R, w, dw = self.rotation.sample(t)
+        return p, R, v, w, a, dw

@@ -113,6 +113,8 @@ class WholeBodyController:
                       self.angular_momentum)
         }
         self._stance = (True, True)
+        #: Posture gains before the per-arm scaling of active hands (see set_posture_gains).
+        self._posture_base = (self.posture.kp.copy(), self.posture.kd.copy(), self.posture.weights.copy())
         self._arm_joints = {
             hand: [
                 i
@@ -134,17 +136,38 @@ class WholeBodyController:
         self._stance = (bool(left), bool(right))
 
     def set_hand_active(self, hand: str, active: bool) -> None:
-        """Switch the task of ``hand`` (a name in ``HANDS``) on or off, rescaling its arm's posture weight."""
+        """Switch the task of ``hand`` (a name in ``HANDS``) on or off; an active hand's arm joints get their
+        posture stiffness scaled by ``reach_posture_scale`` and their posture weight capped at the standing one
+        (a stiffer walking posture would otherwise hold the arm against the hand)."""
         if hand not in self.hands:
             raise ValueError(f"unknown hand {hand!r}; valid: {list(self.hands)}")
         self.hands[hand].enabled = bool(active)
-        cfg = self.config.posture
-        kp = np.full(self.robot.na, cfg.kp)
-        kd = np.full(self.robot.na, 2.0 * math.sqrt(cfg.kp) if cfg.kd is None else cfg.kd)
+        self._apply_posture_gains()
+
+    def set_posture_gains(self, kp: ArrayLike, kd: ArrayLike, weight: ArrayLike) -> None:
+        """Per-joint posture gains and weights (na,) before the active-hand scaling, e.g. a stiffer upper body
+        while walking."""
+        n = self.robot.na
+        kp, kd, w = (np.broadcast_to(np.asarray(x, dtype=float), (n,)).copy() for x in (kp, kd, weight))
+        self.posture.set_gains(kp, kd)  # validates
+        self.posture.set_weight(w)
+        self._posture_base = (kp, kd, w)
+        self._apply_posture_gains()
+
+    @property
+    def posture_gains(self):
+        """``(kp, kd, weight)`` (na,) copies of the posture gains before the active-hand scaling."""
+        return tuple(x.copy() for x in self._posture_base)
+
+    def _apply_posture_gains(self) -> None:
+        kp, kd, w = (x.copy() for x in self._posture_base)
         for name, task in self.hands.items():
-            if task.enabled:
-                kp[self._arm_joints[name]] *= self.config.reach_posture_scale
+            if task.enabled:  # the hand owns its arm: posture only damps it, with the standing weight at most
+                arm = self._arm_joints[name]
+                kp[arm] *= self.config.reach_posture_scale
+                w[arm] = np.minimum(w[arm], self.config.posture.weight)
         self.posture.set_gains(kp, kd)
+        self.posture.set_weight(w)
 
     def replace_task(self, task: Task) -> None:
         """Put ``task`` in place of the task of the same name (e.g. a DCM-driven CoM task for ``com``)."""

@@ -6,11 +6,11 @@ World frame: x forward from the robot's start, y to its left, z up; the robot st
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 from controllers.robot_description import ACTUATED_JOINTS
 
-__all__ = ["SceneConfig", "SimConfig", "StandPose", "TableConfig"]
+__all__ = ["SceneConfig", "SceneRandomization", "SimConfig", "StandPose", "TableConfig"]
 
 
 def _check_positive(name: str, *values: float) -> None:
@@ -77,6 +77,47 @@ class SceneConfig:
             inside_y = abs(xy[1] - table.center_y_m) <= 0.5 * table.width_m
             if not (inside_x and inside_y):
                 raise ValueError(f"SceneConfig.{name} = {xy} is not on its table")
+
+
+@dataclass(frozen=True, kw_only=True)
+class SceneRandomization:
+    """Ranges of the per-episode scene randomisation (uniform): object position on its table (+-, m), both
+    table heights (+-, m), object mass (kg), placement target (+-, m) and every friction coefficient (relative).
+    Seed 0 is always the nominal scene."""
+
+    object_xy_m: float = 0.05
+    table_height_m: float = 0.03
+    object_mass_kg: tuple[float, float] = (0.3, 1.0)
+    target_xy_m: float = 0.05
+    friction_rel: float = 0.2
+
+    def sample(self, base: SceneConfig, seed: int, *, object_mass_kg: float | None = None) -> SceneConfig:
+        """The scene of episode ``seed`` around ``base``; ``object_mass_kg`` overrides the sampled mass."""
+        import numpy as np
+
+        if seed == 0:
+            scene = base
+        else:
+            rng = np.random.default_rng(seed)
+            u = lambda r: float(rng.uniform(-r, r))  # noqa: E731
+            f = lambda x: x * (1.0 + u(self.friction_rel))  # noqa: E731
+            scene = replace(
+                base,
+                object_xy_m=(base.object_xy_m[0] + u(self.object_xy_m), base.object_xy_m[1] + u(self.object_xy_m)),
+                pick_table=replace(base.pick_table, height_m=base.pick_table.height_m + u(self.table_height_m)),
+                place_table=replace(base.place_table, height_m=base.place_table.height_m + u(self.table_height_m)),
+                object_mass_kg=float(rng.uniform(*self.object_mass_kg)),
+                place_target_xy_m=(
+                    base.place_target_xy_m[0] + u(self.target_xy_m),
+                    base.place_target_xy_m[1] + u(self.target_xy_m),
+                ),
+                floor_friction=f(base.floor_friction),
+                table_friction=f(base.table_friction),
+                object_friction=f(base.object_friction),
+            )
+        if object_mass_kg is not None:
+            scene = replace(scene, object_mass_kg=float(object_mass_kg))
+        return scene
 
 
 @dataclass(frozen=True, kw_only=True)

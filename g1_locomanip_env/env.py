@@ -47,6 +47,7 @@ physics timestep), ``scene`` (:class:`SceneConfig`), ``sim`` (:class:`SimConfig`
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 from typing import Any
 
 import gymnasium as gym
@@ -58,7 +59,7 @@ from numpy.typing import NDArray
 from controllers.robot_description import ACTUATED_JOINTS
 from controllers.robot_model import G1WholeBodyModel
 from g1_locomanip_env.bridge import MujocoPinocchioBridge
-from g1_locomanip_env.config import SceneConfig, SimConfig
+from g1_locomanip_env.config import SceneConfig, SceneRandomization, SimConfig
 from g1_locomanip_env.scene import STAND_KEY, build_model
 
 __all__ = ["ACTION_MODES", "G1LocoManipEnv"]
@@ -113,6 +114,8 @@ class G1LocoManipEnv(gym.Env):
         camera: str = "track",
         fall_height_m: float = 0.5,
         effort_weight: float = 1e-3,
+        randomize_scene: bool = False,
+        randomization: SceneRandomization | None = None,
     ) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}, got {render_mode!r}")
@@ -128,8 +131,11 @@ class G1LocoManipEnv(gym.Env):
         for name, value in (("fall_height_m", fall_height_m), ("effort_weight", effort_weight)):
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
                 raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
-        self.scene_config = scene or SceneConfig()
+        self.nominal_scene = scene or SceneConfig()
+        self.scene_config = self.nominal_scene
         self.sim_config = sim or SimConfig()
+        self.randomize_scene = bool(randomize_scene)
+        self.randomization = randomization or SceneRandomization()
         timestep = self.sim_config.timestep_s
         n_substeps = round(control_dt / timestep) if math.isfinite(control_dt) and control_dt > 0 else 0
         if n_substeps < 1 or abs(n_substeps * timestep - control_dt) > 1e-9:
@@ -137,14 +143,12 @@ class G1LocoManipEnv(gym.Env):
                 f"control_dt must be a positive multiple of the physics timestep {timestep} s, got {control_dt!r}"
             )
 
-        self.model, self.handles = build_model(self.scene_config, self.sim_config)
-        self.data = mujoco.MjData(self.model)
+        self._build(self.scene_config)
         if camera not in [self.model.camera(i).name for i in range(self.model.ncam)]:
             raise ValueError(
                 f"camera must be one of {[self.model.camera(i).name for i in range(self.model.ncam)]}, got {camera!r}"
             )
         self.robot = G1WholeBodyModel(armature=self.sim_config.armature)
-        self.bridge = MujocoPinocchioBridge(self.model)
         self.render_mode = render_mode
         self.action_mode = action_mode
         self.control_dt = n_substeps * timestep
@@ -153,8 +157,6 @@ class G1LocoManipEnv(gym.Env):
         self.effort_weight = float(effort_weight)
         self._width, self._height, self._camera = width, height, camera
         self._renderer: mujoco.Renderer | None = None
-        self._stand_key = self.model.key(STAND_KEY).id
-        self._pelvis = self.model.body("pelvis").id
         self.metadata = {**self.metadata, "render_fps": round(1.0 / self.control_dt)}
 
         self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(len(ACTUATED_JOINTS),), dtype=np.float32)
@@ -162,9 +164,41 @@ class G1LocoManipEnv(gym.Env):
         self.observation_space = gym.spaces.Box(low, high, dtype=np.float32)
         self._reset_sim()
 
+    def _build(self, scene: SceneConfig) -> None:
+        """Compile the MuJoCo model of ``scene`` (the Pinocchio model does not depend on it)."""
+        self.scene_config = scene
+        self.model, self.handles = build_model(scene, self.sim_config)
+        self.data = mujoco.MjData(self.model)
+        self.bridge = MujocoPinocchioBridge(self.model)
+        self._stand_key = self.model.key(STAND_KEY).id
+        self._pelvis = self.model.body("pelvis").id
+        self._object_conaffinity = int(self.model.geom_conaffinity[self.handles.object_geom])
+        if getattr(self, "_renderer", None) is not None:
+            self._renderer.close()
+            self._renderer = None
+
     # ------------------------------------------------------------------ gym API
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        """Back to the ``stand`` keyframe. With ``randomize_scene``, a ``seed`` also draws the episode's scene
+        (:class:`SceneRandomization`; seed 0: the nominal scene) and the model is rebuilt if it changed.
+        ``options={"object_mass_kg": m}`` overrides the object's mass."""
         super().reset(seed=seed)
+        options = options or {}
+        unknown = set(options) - {"object_mass_kg"}
+        if unknown:
+            raise ValueError(f"unknown reset options {sorted(unknown)}; valid: ['object_mass_kg']")
+        mass = options.get("object_mass_kg")
+        if mass is not None and not (isinstance(mass, (int, float)) and math.isfinite(mass) and mass > 0):
+            raise ValueError(f"options['object_mass_kg'] must be a finite number > 0, got {mass!r}")
+        if self.randomize_scene and seed is not None:
+            scene = self.randomization.sample(self.nominal_scene, seed, object_mass_kg=mass)
+        elif mass is not None:
+            scene = replace(self.scene_config, object_mass_kg=float(mass))
+        else:
+            scene = self.scene_config
+        if scene != self.scene_config:
+            self._build(scene)
+        self.robot.detach_payload()
         self._reset_sim()
         return self._observe(), self._info()
 
@@ -198,8 +232,11 @@ class G1LocoManipEnv(gym.Env):
         return state.q, state.v
 
     def set_grasp(self, active: bool) -> None:
-        """Engage or release the left-hand weld. On engaging, the weld holds the hand-object pose it finds."""
+        """Engage or release the left-hand weld. On engaging, the weld holds the hand-object pose it finds; while
+        it holds, the hands and the object do not collide (the weld is the grasp: a contact between the two welded
+        bodies would only fight it and push the object out of the hand)."""
         weld = self.handles.grasp_weld
+        self.model.geom_conaffinity[self.handles.object_geom] = 0 if active else self._object_conaffinity
         if active:
             hand, obj = self.model.eq_obj1id[weld], self.model.eq_obj2id[weld]
             T_w_hand = pin.XYZQUATToSE3(_xyzquat(self.data.xpos[hand], self.data.xquat[hand]))
@@ -224,6 +261,7 @@ class G1LocoManipEnv(gym.Env):
     def _reset_sim(self) -> None:
         mujoco.mj_resetDataKeyframe(self.model, self.data, self._stand_key)
         self.data.eq_active[:] = self.model.eq_active0
+        self.model.geom_conaffinity[self.handles.object_geom] = self._object_conaffinity
         mujoco.mj_forward(self.model, self.data)
 
     def _check_action(self, action: NDArray[np.floating]) -> NDArray[np.float64]:

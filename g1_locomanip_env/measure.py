@@ -23,6 +23,7 @@ class FootContactReading:
         polygon: NDArray[np.float64],
         normal_force_n: float,
         feet_in_contact: tuple[bool, bool],
+        foot_normal_forces_n: tuple[float, float] = (0.0, 0.0),
     ) -> None:
         self.zmp, self.polygon, self.normal_force_n, self.feet_in_contact = (
             zmp,
@@ -30,6 +31,7 @@ class FootContactReading:
             normal_force_n,
             feet_in_contact,
         )
+        self.foot_normal_forces_n = foot_normal_forces_n  # (left, right)
 
     @property
     def margin_m(self) -> float | None:
@@ -44,6 +46,7 @@ def read_foot_contacts(model: mujoco.MjModel, data: mujoco.MjData, handles: Scen
     force = np.zeros(6)
     total, moment = 0.0, np.zeros(2)
     touching = [False, False]
+    per_foot = [0.0, 0.0]
     for i in range(data.ncon):
         c = data.contact[i]
         g = c.geom2 if c.geom1 == handles.floor_geom else c.geom1 if c.geom2 == handles.floor_geom else None
@@ -54,6 +57,7 @@ def read_foot_contacts(model: mujoco.MjModel, data: mujoco.MjData, handles: Scen
         if fn <= 0:
             continue
         touching[foot_of[g]] = True
+        per_foot[foot_of[g]] += fn
         total += fn
         moment += fn * c.pos[:2]
     corners = [
@@ -64,4 +68,4 @@ def read_foot_contacts(model: mujoco.MjModel, data: mujoco.MjData, handles: Scen
     ]
     polygon = convex_hull(np.array(corners)) if corners else np.zeros((0, 2))
     zmp = moment / total if total > 0 else None
-    return FootContactReading(zmp, polygon, total, (touching[0], touching[1]))
+    return FootContactReading(zmp, polygon, total, (touching[0], touching[1]), (per_foot[0], per_foot[1]))

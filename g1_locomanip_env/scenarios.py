@@ -17,6 +17,7 @@ import numpy as np
 import pinocchio as pin
 from numpy.typing import ArrayLike
 
+from controllers.expert import Phase
 from controllers.gait import GaitConfig, Pose2D, midpoint
 from controllers.ik import whole_body_ik
 from controllers.locomotion import GaitTracker, sole_pose4
@@ -29,7 +30,15 @@ from g1_locomanip_env.env import G1LocoManipEnv
 from g1_locomanip_env.measure import read_foot_contacts
 from g1_locomanip_env.wbc_loop import WbcLoop
 
-__all__ = ["PUSH_DIRECTIONS", "WALK_DIRECTIONS", "run_reach", "run_stand", "run_walk", "standing_setup"]
+__all__ = [
+    "PUSH_DIRECTIONS",
+    "WALK_DIRECTIONS",
+    "run_capstone",
+    "run_reach",
+    "run_stand",
+    "run_walk",
+    "standing_setup",
+]
 
 PUSH_DIRECTIONS = {"lateral": np.array([0.0, 1.0, 0.0]), "sagittal": np.array([1.0, 0.0, 0.0])}
 #: A stance foot that moves more than this (m) from where it started has stepped.
@@ -421,3 +430,143 @@ def run_walk(
 def _hands_in_pelvis(robot) -> np.ndarray:
     T = robot.fk_frame(robot.q, "pelvis")
     return np.array([T.actInv(robot.fk_frame(robot.q, h)).translation for h in HANDS])
+
+
+def run_capstone(
+    *,
+    seed: int = 0,
+    object_mass: float | None = None,
+    solver: str = "proxsuite",
+    video: Path | None = None,
+    plots: Path | None = None,
+    max_seconds: float = 90.0,
+) -> dict:
+    """The loco-manipulation task end to end under the scripted expert (state machine + gait + QP): walk to the
+    table, reach, grasp (weld), lift, carry to the place table, place, release, step back.
+
+    The scene is drawn from ``seed`` (:class:`~g1_locomanip_env.config.SceneRandomization`; seed 0 is nominal),
+    ``object_mass`` (kg) overrides its mass. ``success``: the object rests on the place table within 5 cm of
+    the target, the state machine is DONE, nothing dropped, no fall.
+    """
+    from g1_locomanip_env.expert import LocoManipExpert, object_surface_force
+
+    if object_mass is not None and not (math.isfinite(object_mass) and object_mass > 0):
+        raise ValueError(f"object_mass must be finite and > 0 kg, got {object_mass}")
+    if not (math.isfinite(max_seconds) and max_seconds > 0):
+        raise ValueError(f"max_seconds must be finite and > 0, got {max_seconds}")
+    env = G1LocoManipEnv(render_mode="rgb_array" if video else None, randomize_scene=True)
+    env.reset(seed=seed, options=None if object_mass is None else {"object_mass_kg": object_mass})
+    expert = LocoManipExpert(env, solver=solver)
+    recorder = _Recorder(env, video)
+    robot, dt = env.robot, env.model.opt.timestep
+    n_ticks = round(max_seconds / dt)
+    log = _CapstoneLog(n_ticks)
+    obj = env.handles.object_body
+    z0 = float(env.data.xpos[obj, 2])
+    lift, drift = 0.0, 0.0
+    hands0: np.ndarray | None = None
+    fell = False
+    t_wall = time.perf_counter()
+    k = 0
+    for k in range(n_ticks):  # noqa: B007
+        sol = expert.tick()
+        cmd = expert.command
+        # metrics of this tick
+        if env.grasp_active:
+            lift = max(lift, float(env.data.xpos[obj, 2]) - z0)
+        # arm drift: hands relative to the pelvis while walking, against their value once the hand's own motion
+        # (to the ready pose) is over: what the arms hold while the legs walk
+        if cmd.walking and (cmd.hand is None or expert.fsm.path_done(float(env.data.time))):
+            rel = _hands_in_pelvis(robot)
+            hands0 = rel if hands0 is None else hands0
+            drift = max(drift, float(np.linalg.norm(rel - hands0, axis=1).max()))
+        else:
+            hands0 = None
+        log.record(k, env, expert, sol)
+        recorder.maybe_capture(k)
+        env.step_physics()
+        if env.fallen():
+            fell = True
+            expert.tick()  # lets the state machine see the fall
+            break
+        if expert.phase in (Phase.DONE, Phase.FAILED):
+            break
+    wall = time.perf_counter() - t_wall
+    recorder.write()
+    fsm = expert.fsm
+    target = np.array(env.scene_config.place_target_xy_m)
+    obj_pos = env.data.xpos[obj].copy()
+    placement_error = float(np.linalg.norm(obj_pos[:2] - target))
+    surface = env.scene_config.place_table
+    resting = object_surface_force(env, env.handles.place_table_top) >= 0.5 * expert.object_weight_n
+    on_target_table = bool(resting and not env.grasp_active)
+    released = fsm.phase in (Phase.RELEASE, Phase.RETREAT, Phase.DONE)
+    dropped = fsm.failure_reason is not None and "dropped" in fsm.failure_reason
+    dropped = dropped or (released and not env.grasp_active and not on_target_table)
+    done = fsm.phase is Phase.DONE
+    if not done and fsm.failure_reason is None:
+        fsm_reason = f"episode limit of {max_seconds:.0f} s reached in {fsm.phase.name}"
+    else:
+        fsm_reason = fsm.failure_reason
+    success = done and not fell and not dropped and on_target_table and placement_error < 0.05
+    if done and not success:
+        fsm_reason = "object not on the target surface within 5 cm" if not dropped else "object dropped"
+    metrics = {
+        "phases": [{"name": name, "t_enter": t} for name, t in fsm.history],
+        "failure_reason": None if success else fsm_reason,
+        "object_lift_height_m": lift,
+        "object_dropped": bool(dropped),
+        "placement_error_m": placement_error,
+        "hand_reach_error_m": fsm.grasp_error_m,
+        "arm_drift_max_m": drift,
+        "steps_taken": expert.steps_taken,
+        "object_mass_kg": float(env.model.body_mass[obj]),
+        "grasp_com_shift_m": None if expert.grasp_com_shift_m is None else expert.grasp_com_shift_m.tolist(),
+        "object_final_position_m": obj_pos.tolist(),
+        "place_surface_z_m": float(surface.height_m),
+        "real_time_factor": float(env.data.time) / wall if wall > 0 else None,
+    }
+    if plots is not None:
+        from g1_locomanip_env.plots import write_capstone_plots
+
+        write_capstone_plots(log.trim(k + 1), fsm.history, Path(plots))
+    return _shared("capstone", seed, solver, env, expert.loop, wall, success, fell, metrics)
+
+
+class _CapstoneLog:
+    """Per-tick traces for the capstone plots."""
+
+    def __init__(self, n: int) -> None:
+        self.t = np.full(n, np.nan)
+        self.com, self.com_ref = np.full((n, 3), np.nan), np.full((n, 3), np.nan)
+        self.zmp, self.zmp_ref = np.full((n, 2), np.nan), np.full((n, 2), np.nan)
+        self.hand, self.hand_ref = np.full((n, 3), np.nan), np.full((n, 3), np.nan)
+        self.solve_ms = np.full(n, np.nan)
+        self.phase = np.zeros(n, dtype=int)
+        self.fz = np.full((n, 2), np.nan)  # measured normal force per foot (N)
+
+    def record(self, k: int, env: G1LocoManipEnv, expert, sol) -> None:
+        robot, c = expert.robot, expert.controller
+        self.t[k] = env.data.time
+        self.com[k] = robot.com(robot.q)
+        self.com_ref[k] = c.com.position_ref
+        reading = read_foot_contacts(env.model, env.data, env.handles)
+        if reading.zmp is not None:
+            self.zmp[k] = reading.zmp
+        pattern = expert.tracker.pattern
+        if expert.command.walking and pattern is not None:
+            self.zmp_ref[k] = pattern.sample(float(env.data.time)).zmp_ref
+        else:
+            self.zmp_ref[k] = c.com.position_ref[:2]  # standing: the ZMP under the CoM target
+        self.hand[k] = robot.fk_frame(robot.q, "left_rubber_hand").translation
+        hand_task = c.hands["left_rubber_hand"]
+        if hand_task.enabled:
+            self.hand_ref[k] = hand_task.pose_ref.translation
+        self.solve_ms[k] = sol.solve_time_ms
+        self.phase[k] = int(expert.phase)
+        self.fz[k] = reading.foot_normal_forces_n
+
+    def trim(self, n: int) -> _CapstoneLog:
+        for name, value in vars(self).items():
+            setattr(self, name, value[:n])
+        return self

@@ -1,0 +1,287 @@
+"""The privileged scripted expert on the simulator: state machine + gait + whole-body QP, one tick per 2 ms.
+
+Each :meth:`LocoManipExpert.tick`: read the MuJoCo state, update the Pinocchio model, measure what the state
+machine needs (hand pose and speed, CoM speed, stance, object pose and its contact with the target surface,
+weld, fall), step the state machine, turn its command into task references (gait, CoM, hand, stance) and the
+weld, solve the QP and write the torques to ``ctrl``. It is privileged: it reads the object's pose, mass and
+inertia from the simulator.
+
+Payload: when the weld engages, the object's mass and inertia (from the MuJoCo model, at the relative pose the
+weld captured) are added to the Pinocchio link that holds it (:meth:`G1WholeBodyModel.attach_payload`), so the
+QP's M, h and CoM include it. The CoM task's target moves to the combined robot + object CoM at that instant
+(no jump) and then, over ``com_shift_s``, back over the stance; at release the reverse.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import mujoco
+import numpy as np
+import pinocchio as pin
+from numpy.typing import NDArray
+
+from controllers.expert import FsmCommand, FsmConfig, FsmInputs, LocoManipStateMachine, Phase, TaskGeometry
+from controllers.gait import GaitConfig, Pose2D, midpoint
+from controllers.ik import whole_body_ik
+from controllers.locomotion import GaitTracker, sole_pose4
+from controllers.qp import WbcSolution
+from controllers.robot_model import PAYLOAD_FRAME, PAYLOAD_HAND
+from controllers.trajectory import QuinticSegment, SO3Path
+from controllers.wbc import TaskGains, WbcConfig, WholeBodyController
+from g1_locomanip_env.env import G1LocoManipEnv
+from g1_locomanip_env.wbc_loop import WbcLoop
+
+__all__ = ["EXPERT_WBC_CONFIG", "LocoManipExpert", "object_surface_force", "task_geometry"]
+
+GRASP_HAND = PAYLOAD_HAND
+#: The capstone's controller: the default weights with the hand's orientation rows weighted lightly.
+EXPERT_WBC_CONFIG = WbcConfig(hands=TaskGains(kp=400.0, weight=10.0))
+
+
+def task_geometry(env: G1LocoManipEnv) -> TaskGeometry:
+    """The episode's geometry from the simulator (privileged): object pose and size, target, surface heights."""
+    scene, data, h = env.scene_config, env.data, env.handles
+    return TaskGeometry(
+        object_position=tuple(float(v) for v in data.xpos[h.object_body]),
+        object_half_size=tuple(float(v) for v in scene.object_half_size_m),
+        place_target_xy=tuple(float(v) for v in scene.place_target_xy_m),
+        place_surface_z=float(scene.place_table.height_m),
+        pick_surface_z=float(scene.pick_table.height_m),
+    )
+
+
+def object_surface_force(env: G1LocoManipEnv, surface_geom: int) -> float:
+    """Normal force (N) between the object and ``surface_geom`` this instant."""
+    m, d, obj = env.model, env.data, env.handles.object_geom
+    force, total = np.zeros(6), 0.0
+    for i in range(d.ncon):
+        c = d.contact[i]
+        if {c.geom1, c.geom2} == {obj, surface_geom}:
+            mujoco.mj_contactForce(m, d, i, force)
+            total += max(force[0], 0.0)
+    return total
+
+
+@dataclass
+class _Plan:
+    t0: float
+    segment: QuinticSegment
+
+
+class LocoManipExpert:
+    """Runs one capstone episode on ``env`` (already reset). ``tick()`` once per physics step."""
+
+    def __init__(
+        self,
+        env: G1LocoManipEnv,
+        *,
+        solver: str = "proxsuite",
+        fsm_config: FsmConfig | None = None,
+        wbc_config: WbcConfig | None = None,
+        gait_config: GaitConfig | None = None,
+        com_shift_s: float = 1.0,
+    ) -> None:
+        self.env = env
+        base = wbc_config or EXPERT_WBC_CONFIG
+        self.wbc_config = replace(base, qp=replace(base.qp, solver=solver), dt=env.model.opt.timestep)
+        self.fsm_config = fsm_config or FsmConfig()
+        self.gait_config = gait_config or GaitConfig(dt=env.model.opt.timestep)
+        self.com_shift_s = com_shift_s
+        self.reset()
+
+    def reset(self) -> None:
+        """Start over on the env's present (freshly reset) episode."""
+        env = self.env
+        env.robot.detach_payload()
+        self.controller = WholeBodyController(env.robot, self.wbc_config)
+        self.controller.hold_current(env.bridge.state(env.data))
+        self.tracker = GaitTracker(self.controller, self.gait_config)
+        self.loop = WbcLoop(env.model, env.data, env.bridge, self.controller)
+        self.geometry = task_geometry(env)
+        self.fsm = LocoManipStateMachine(self.geometry, self.fsm_config)
+        self.robot = env.robot
+        self._hand_fid = self.robot.frame_id(GRASP_HAND)
+        self._com_plan: _Plan | None = None
+        self._posture_plan: _Plan | None = None
+        self._pelvis_plan: tuple[float, SO3Path] | None = None
+        self._plans_seen = 0
+        self.stand_posture = self.controller.posture.joints_ref.copy()
+        self._steps_before = 0  # steps of the walks finished before the present one
+        self.grasp_com_shift_m: NDArray[np.float64] | None = None  # combined - robot CoM at the weld
+        self.command: FsmCommand | None = None
+        self.inputs: FsmInputs | None = None
+        self.solution: WbcSolution | None = None
+        self.object_weight_n = float(env.model.body_mass[env.handles.object_body]) * float(
+            np.linalg.norm(env.model.opt.gravity)
+        )
+
+    # ------------------------------------------------------------------ tick
+    def tick(self) -> WbcSolution:
+        """Measure, step the state machine, set the references, solve; torques are written to ``ctrl``."""
+        env, robot = self.env, self.robot
+        t = float(env.data.time)
+        state = env.bridge.state(env.data)
+        robot.update(state.q, state.v)
+        self.inputs = self._measure(t)
+        self.command = self.fsm.step(self.inputs)
+        self._apply(self.command, t)
+        self.solution = self.loop.tick()
+        return self.solution
+
+    @property
+    def phase(self) -> Phase:
+        return self.fsm.phase
+
+    @property
+    def steps_taken(self) -> int:
+        p = self.tracker.pattern
+        now = 0 if p is None else p.sample(float(self.env.data.time)).step_index
+        return self._steps_before + now
+
+    # ------------------------------------------------------------------ measurement
+    def walk_frame(self) -> Pose2D:
+        """Frame of "walk" hand commands: the CoM reference in xy, the pelvis reference's heading."""
+        c = self.controller
+        R = c.pelvis.rotation_ref
+        return Pose2D(float(c.com.position_ref[0]), float(c.com.position_ref[1]), math.atan2(R[1, 0], R[0, 0]))
+
+    def robot_pose(self) -> Pose2D:
+        left, right = (sole_pose4(self.controller, s) for s in ("left", "right"))
+        return midpoint(Pose2D(left[0], left[1], left[3]), Pose2D(right[0], right[1], right[3]))
+
+    def _measure(self, t: float) -> FsmInputs:
+        env, robot = self.env, self.robot
+        hand = robot.placement(self._hand_fid)
+        hand_speed = float(np.linalg.norm(robot.jacobian_lwa(self._hand_fid)[:3] @ robot.v))
+        on_surface = object_surface_force(env, env.handles.place_table_top) >= 0.2 * self.object_weight_n
+        return FsmInputs(
+            t=t,
+            hand_position=hand.translation.copy(),
+            hand_rotation=hand.rotation.copy(),
+            hand_speed_mps=hand_speed,
+            com_speed_mps=float(np.linalg.norm(robot.data.vcom[0])),
+            robot_pose=self.robot_pose(),
+            walk_frame=self.walk_frame(),
+            gait_done=self.tracker.pattern is not None and self.tracker.done(t),
+            weld_engaged=env.grasp_active,
+            object_position=env.data.xpos[env.handles.object_body].copy(),
+            object_on_target_surface=bool(on_surface),
+            fallen=env.fallen(),
+        )
+
+    # ------------------------------------------------------------------ command -> references
+    def _apply(self, cmd: FsmCommand, t: float) -> None:
+        env, c = self.env, self.controller
+        if cmd.weld and not env.grasp_active:
+            self._engage(t)
+        elif not cmd.weld and env.grasp_active:
+            self._release(t)
+        if cmd.walk_goal is not None:
+            if self.tracker.pattern is not None:
+                self._steps_before += self.tracker.pattern.n_steps
+            self.tracker.start(t, cmd.walk_goal)
+            self._com_plan = None
+        if not cmd.walking and cmd.hand is not None and self.fsm.plan_count != self._plans_seen:
+            self._plan_body(t)
+        self._plans_seen = self.fsm.plan_count
+        if self._posture_plan is not None:
+            c.posture.set_reference(*self._posture_plan.segment.sample(t - self._posture_plan.t0))
+        if cmd.walking:
+            self.tracker.update(t)
+        else:
+            c.set_stance(True, True)
+            if self._com_plan is not None:
+                c.com.set_reference(*self._com_plan.segment.sample(t - self._com_plan.t0))
+            if self._pelvis_plan is not None:
+                t0, path = self._pelvis_plan
+                c.pelvis.set_reference(*path.sample(t - t0))
+        task = c.hands[GRASP_HAND]
+        if cmd.hand is None:
+            if task.enabled:
+                c.set_hand_active(GRASP_HAND, False)
+                # the posture takes the arm (and the rest of the body) back to the stand pose
+                now = c.posture.joints_ref.copy()
+                self._posture_plan = _Plan(t, QuinticSegment.between(now, self.stand_posture, self.com_shift_s))
+                self._pelvis_plan = None
+            return
+        if not task.enabled:
+            c.set_hand_active(GRASP_HAND, True)
+        h = cmd.hand
+        task.frame = PAYLOAD_FRAME if h.point == "object" else GRASP_HAND
+        p, R, v, a = h.position, h.rotation, h.velocity, h.acceleration
+        if h.frame == "walk":
+            p, R, v, a = self._from_walk_frame(p, R, v, a)
+        task.set_reference(
+            pin.SE3(R, p), np.concatenate([v, h.angular_velocity]), np.concatenate([a, h.angular_acceleration])
+        )
+
+    def _plan_body(self, t: float) -> None:
+        """Whole-body plan for the hand path the state machine just planned: an IK configuration with the hand at
+        the path's end (feet and CoM where their references are) gives the posture and pelvis orientation the
+        posture and pelvis tasks move to over the same duration, so that no task fights the hand at the end."""
+        frame, point, goal, duration = self.fsm.hand_path
+        c, robot = self.controller, self.robot
+        if frame == "walk":
+            goal = self._from_walk_frame(goal, np.eye(3), np.zeros(3), np.zeros(3))[0]
+        target_frame = PAYLOAD_FRAME if point == "object" else GRASP_HAND
+        plan = whole_body_ik(robot, robot.q.copy(), {target_frame: goal}, com_target=c.com.position_ref.copy())
+        self._posture_plan = _Plan(t, QuinticSegment.between(c.posture.joints_ref.copy(), plan.q[7:], duration))
+        pelvis = robot.fk_frame(plan.q, "pelvis").rotation
+        self._pelvis_plan = (t, SO3Path(c.pelvis.rotation_ref.copy(), pelvis, duration))
+        robot.update(*self._state())  # the IK ran on its own data; fk_frame above moved the model's
+
+    def _state(self):
+        s = self.env.bridge.state(self.env.data)
+        return s.q, s.v
+
+    def _from_walk_frame(self, p, R_rel, v, a):
+        """Walk-frame (CoM reference xy, heading; z absolute) pose/velocity/acceleration in the world. The
+        frame's own velocity and acceleration are the CoM reference's (its turning rate is neglected)."""
+        com = self.controller.com
+        f = self.walk_frame()
+        cy, sy = math.cos(f.yaw), math.sin(f.yaw)
+        R = np.array([[cy, -sy, 0.0], [sy, cy, 0.0], [0.0, 0.0, 1.0]])
+        origin = np.array([f.x, f.y, 0.0])
+        planar = np.array([1.0, 1.0, 0.0])
+        return (
+            origin + R @ p,
+            R @ R_rel,
+            R @ v + planar * com._ref_vel,
+            R @ a + planar * com._ref_acc,
+        )
+
+    def _object_inertia_in_hand(self) -> tuple[float, NDArray[np.float64], NDArray[np.float64]]:
+        """Mass, CoM (hand frame) and rotational inertia about the CoM (hand axes) of the object, from MuJoCo."""
+        m, d, obj = self.env.model, self.env.data, self.env.handles.object_body
+        hand = m.body(GRASP_HAND).id
+        R_hand = d.xmat[hand].reshape(3, 3)
+        R_inertial = d.ximat[obj].reshape(3, 3)  # principal axes of the object's inertia, world
+        com_w = d.xipos[obj]
+        offset = R_hand.T @ (com_w - d.xpos[hand])
+        R = R_hand.T @ R_inertial
+        inertia = R @ np.diag(m.body_inertia[obj]) @ R.T
+        return float(m.body_mass[obj]), offset, inertia
+
+    def _engage(self, t: float) -> None:
+        env, robot, c = self.env, self.robot, self.controller
+        env.set_grasp(True)
+        mass, offset, inertia = self._object_inertia_in_hand()
+        q, v = robot.q.copy(), robot.v.copy()
+        before = robot.com(q)
+        robot.attach_payload(GRASP_HAND, mass, offset, inertia)
+        robot.update(q, v)
+        after = robot.com(q)
+        self.grasp_com_shift_m = after - before
+        target = c.com.position_ref.copy()  # over the stance
+        self._com_plan = _Plan(t, QuinticSegment.between(after, target, self.com_shift_s))
+
+    def _release(self, t: float) -> None:
+        env, robot, c = self.env, self.robot, self.controller
+        env.set_grasp(False)
+        q, v = robot.q.copy(), robot.v.copy()
+        robot.detach_payload()
+        robot.update(q, v)
+        target = c.com.position_ref.copy()
+        self._com_plan = _Plan(t, QuinticSegment.between(robot.com(q), target, self.com_shift_s))

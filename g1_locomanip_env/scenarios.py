@@ -435,6 +435,7 @@ def _hands_in_pelvis(robot) -> np.ndarray:
 def run_capstone(
     *,
     seed: int = 0,
+    nominal: bool = False,
     object_mass: float | None = None,
     solver: str = "proxsuite",
     video: Path | None = None,
@@ -444,9 +445,9 @@ def run_capstone(
     """The loco-manipulation task end to end under the scripted expert (state machine + gait + QP): walk to the
     table, reach, grasp (weld), lift, carry to the place table, place, release, step back.
 
-    The scene is drawn from ``seed`` (:class:`~g1_locomanip_env.config.SceneRandomization`; seed 0 is nominal),
-    ``object_mass`` (kg) overrides its mass. ``success``: the object rests on the place table within 5 cm of
-    the target, the state machine is DONE, nothing dropped, no fall.
+    The scene is drawn from ``seed`` (:class:`~g1_locomanip_env.config.SceneRandomization`; seed 0, or
+    ``nominal``, is the nominal scene), ``object_mass`` (kg) overrides its mass. ``success``: the object rests
+    on the place table within 5 cm of the target, the state machine is DONE, nothing dropped, no fall.
     """
     from g1_locomanip_env.expert import LocoManipExpert, object_surface_force
 
@@ -454,7 +455,7 @@ def run_capstone(
         raise ValueError(f"object_mass must be finite and > 0 kg, got {object_mass}")
     if not (math.isfinite(max_seconds) and max_seconds > 0):
         raise ValueError(f"max_seconds must be finite and > 0, got {max_seconds}")
-    env = G1LocoManipEnv(render_mode="rgb_array" if video else None, randomize_scene=True)
+    env = G1LocoManipEnv(render_mode="rgb_array" if video else None, randomize_scene=not nominal)
     env.reset(seed=seed, options=None if object_mass is None else {"object_mass_kg": object_mass})
     expert = LocoManipExpert(env, solver=solver)
     recorder = _Recorder(env, video)
@@ -558,9 +559,9 @@ class _CapstoneLog:
             self.zmp_ref[k] = pattern.sample(float(env.data.time)).zmp_ref
         else:
             self.zmp_ref[k] = c.com.position_ref[:2]  # standing: the ZMP under the CoM target
-        self.hand[k] = robot.fk_frame(robot.q, "left_rubber_hand").translation
         hand_task = c.hands["left_rubber_hand"]
-        if hand_task.enabled:
+        if hand_task.enabled:  # the tracked point: the hand, or the held object's centre
+            self.hand[k] = robot.fk_frame(robot.q, hand_task.frame).translation
             self.hand_ref[k] = hand_task.pose_ref.translation
         self.solve_ms[k] = sol.solve_time_ms
         self.phase[k] = int(expert.phase)

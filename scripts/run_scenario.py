@@ -5,6 +5,10 @@
     python scripts/run_scenario.py reach --hand left --target-offset 0.1 0.05 0.1 --seed 0 --json out.json
     python scripts/run_scenario.py walk --distance 2 --direction forward --turn-deg 0 --step-length 0.16 \
         --seed 0 --json out.json [--video out.mp4]
+    python scripts/run_scenario.py capstone --seed 0 [--nominal] [--object-mass 0.5] --json out.json \
+        [--video out.mp4] [--plots DIR]
+
+The capstone prints a metrics table (the JSON goes to --json); the others print their JSON.
 
 The exit code is 0 whether or not the scenario succeeded (``success`` in the JSON); non-zero only on an error.
 """
@@ -17,7 +21,14 @@ import sys
 from pathlib import Path
 
 from controllers.solvers import SOLVERS
-from g1_locomanip_env.scenarios import PUSH_DIRECTIONS, WALK_DIRECTIONS, run_reach, run_stand, run_walk
+from g1_locomanip_env.scenarios import (
+    PUSH_DIRECTIONS,
+    WALK_DIRECTIONS,
+    run_capstone,
+    run_reach,
+    run_stand,
+    run_walk,
+)
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -57,7 +68,47 @@ def _parser() -> argparse.ArgumentParser:
     walk.add_argument("--turn-deg", type=float, default=0.0)
     walk.add_argument("--step-length", type=float, help="m per step in the chosen direction (default: gait config)")
     common(walk)
+
+    cap = sub.add_parser("capstone", help="walk to the table, grasp, lift, carry, place, release, step back")
+    cap.add_argument("--nominal", action="store_true", help="the nominal scene whatever the seed")
+    cap.add_argument("--object-mass", type=float, help="kg (default: the scene's, randomised with the seed)")
+    cap.add_argument("--plots", type=Path, help="write PNG plots into this directory")
+    cap.add_argument("--max-seconds", type=float, default=90.0, help="episode limit (s of simulated time)")
+    common(cap)
     return parser
+
+
+def _metrics_table(result: dict) -> str:
+    """A short human-readable summary of a capstone result."""
+    m, q = result["metrics"], result["qp"]
+
+    def cm(v):
+        return "-" if v is None else f"{100 * v:.1f} cm"
+
+    def mm(v):
+        return "-" if v is None else f"{1000 * v:.1f} mm"
+
+    solve = ("solve_ms_median", "solve_ms_p99", "solve_ms_max")
+    rows = [
+        ("success", str(result["success"])),
+        ("failure reason", m["failure_reason"] or "-"),
+        ("phases", " > ".join(f"{p['name']}@{p['t_enter']:.1f}" for p in m["phases"])),
+        ("object mass", f"{m['object_mass_kg']:.2f} kg"),
+        ("hand reach error at grasp", mm(m["hand_reach_error_m"])),
+        ("object lift height", cm(m["object_lift_height_m"])),
+        ("placement error", cm(m["placement_error_m"])),
+        ("object dropped", str(m["object_dropped"])),
+        ("arm drift while walking", cm(m["arm_drift_max_m"])),
+        ("steps taken", str(m["steps_taken"])),
+        ("QP solve median / p99 / max", " / ".join(f"{q[k]:.3f}" for k in solve) + " ms"),
+        ("tick median / p99", f"{q['tick_ms_median']:.3f} / {q['tick_ms_p99']:.3f} ms"),
+        ("QP failures", str(q["failures"])),
+        ("EoM residual max", f"{result['eom_residual_max']:.1e}"),
+        ("sim / wall time", f"{result['sim_time_s']:.1f} s / {result['wall_time_s']:.1f} s "
+                            f"(x{m['real_time_factor']:.2f} real time)"),
+    ]
+    width = max(len(k) for k, _ in rows)
+    return "\n".join(f"{k.ljust(width)}  {v}" for k, v in rows)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -83,6 +134,16 @@ def main(argv: list[str] | None = None) -> int:
                 solver=args.solver,
                 video=args.video,
             )
+        elif args.scenario == "capstone":
+            result = run_capstone(
+                seed=args.seed,
+                nominal=args.nominal,
+                object_mass=args.object_mass,
+                solver=args.solver,
+                video=args.video,
+                plots=args.plots,
+                max_seconds=args.max_seconds,
+            )
         else:
             result = run_walk(
                 distance=args.distance,
@@ -97,7 +158,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     text = json.dumps(result, indent=2)
-    print(text)
+    print(_metrics_table(result) if args.scenario == "capstone" else text)
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(text + "\n")

@@ -44,3 +44,28 @@ def test_run_scenario_bad_input_is_an_error(tmp_path):
     assert proc.returncode != 0 and "seconds" in proc.stderr and not out.exists()
     proc, _ = _run(["stand", "--push-direction", "up"], tmp_path)
     assert proc.returncode != 0 and "push-direction" in proc.stderr
+
+
+CAPSTONE_METRICS = {"phases", "failure_reason", "object_lift_height_m", "object_dropped", "placement_error_m",
+                    "hand_reach_error_m", "arm_drift_max_m", "steps_taken"}
+
+
+def test_run_scenario_capstone_json_table_and_plots(tmp_path):
+    """A capstone cut short by --max-seconds: a failure with a reason, all keys, the table and every plot."""
+    plots = tmp_path / "plots"
+    proc, out = _run(["capstone", "--seed", "3", "--max-seconds", "2", "--plots", str(plots)], tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    result = json.loads(out.read_text())
+    assert SHARED <= set(result) and QP_KEYS <= set(result["qp"]) and CAPSTONE_METRICS <= set(result["metrics"])
+    m = result["metrics"]
+    assert result["scenario"] == "capstone" and not result["success"]
+    assert "episode limit" in m["failure_reason"] and m["phases"][0] == {"name": "IDLE", "t_enter": 0.0}
+    assert "placement error" in proc.stdout and "QP failures" in proc.stdout
+    names = {p.name for p in plots.iterdir()}
+    assert names == {"com_zmp_top.png", "com_zmp_time.png", "hand_error.png", "qp_solve_hist.png",
+                     "fsm_timeline.png", "contact_forces.png"}
+
+
+def test_run_scenario_capstone_bad_mass_is_an_error(tmp_path):
+    proc, out = _run(["capstone", "--object-mass", "-1"], tmp_path)
+    assert proc.returncode != 0 and "object_mass" in proc.stderr and not out.exists()

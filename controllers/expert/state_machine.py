@@ -2,28 +2,33 @@
 
 Pure: numpy only (no simulator, no rigid-body library). Every tick it takes what was measured
 (:class:`FsmInputs`) and returns what the whole-body controller and the gait should do (:class:`FsmCommand`):
-the phase, the left hand's task (off, or a reference pose with velocity and acceleration, in the world or in the
-walking frame), stance or walking, a new walking goal when one starts, and the weld.
+the phase, the left hand's task (off, or a reference for the hand frame or, while holding, for the object's
+centre, in the world or in the walking frame), stance or walking, a new walking goal when a walk starts, the
+weld, and whether the controller's model carries the object.
 
 Phases and their exits (each phase also has a timeout that leads to FAILED with a reason):
 
-    IDLE                  -> WALK_TO_TABLE          after ``idle_s``
+    IDLE                  -> WALK_TO_TABLE          after ``idle_s``; the hand goes to the ready pose (raised in
+                                                    front of the shoulder) while the robot walks up to the table
     WALK_TO_TABLE         -> STOP_AND_STABILIZE     the gait reports its plan done (feet together, CoM settled)
-    STOP_AND_STABILIZE    -> REACH                  CoM speed below ``settle_speed`` for ``settle_s``
-    REACH                 -> GRASP                  pre-grasp, then grasp pose reached (hand within tolerance, slow)
-    GRASP                 -> LIFT                   weld engaged (commanded once the hand is at the grasp pose)
+    STOP_AND_STABILIZE    -> REACH                  CoM speed below ``settle_speed_mps`` for ``settle_s``
+    REACH                 -> GRASP                  pre-grasp, then grasp pose reached (within tolerance, slow):
+                                                    the weld is commanded
+    GRASP                 -> LIFT                   weld engaged, held ``grasp_hold_s``
     LIFT                  -> WALK_WITH_OBJECT       object ``lift_check_m`` above where it lay, hand settled
-    WALK_WITH_OBJECT      -> STOP_AND_STABILIZE_2   gait plan done
+    WALK_WITH_OBJECT      -> STOP_AND_STABILIZE_2   gait plan done (the object keeps its pose in the walking frame)
     STOP_AND_STABILIZE_2  -> PLACE                  CoM settled
-    PLACE                 -> RELEASE                object rests on the target surface
+    PLACE                 -> RELEASE                object resting on the target surface: the weld is released
     RELEASE               -> RETREAT                weld off for ``release_s``
-    RETREAT               -> DONE                   hand back, step back done, CoM settled
+    RETREAT               -> DONE                   hand up, step back with it at the ready pose, arm down, hand
+                                                    task off, CoM settled
     any                   -> FAILED                 fall, object dropped, or the phase's timeout
 
 Geometry (:class:`TaskGeometry`) is given once per episode: the object's pose and size on the pick table, the
 target point and the heights of the two surfaces. The grasp is from above: the hand frame goes to
-``grasp_offset`` above the object's top (hand axes aligned with the robot's heading); the weld keeps whatever
-relative pose it finds.
+``grasp_height_m`` above the object's top; the weld keeps whatever relative pose it finds. While holding, the
+references are for the object's centre (the runner tracks a frame there), so the hand's turning, which the
+5-joint arm cannot prevent while it also positions the hand, does not move where the object goes.
 """
 
 from __future__ import annotations

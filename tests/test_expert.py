@@ -1,0 +1,337 @@
+"""The capstone's state machine (pure: driven here by a kinematic stand-in for the robot), its hand paths, the
+payload in the Pinocchio model, scene randomisation, and one nominal capstone end to end on MuJoCo."""
+
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from controllers.expert import FsmConfig, FsmInputs, LocoManipStateMachine, Phase, TaskGeometry
+from controllers.gait import Pose2D
+from controllers.trajectory import SE3Segment, so3_exp, so3_log
+
+GEOMETRY = TaskGeometry(
+    object_position=(1.08, 0.15, 0.78),
+    object_half_size=(0.03, 0.04, 0.06),
+    place_target_xy=(1.08, -0.45),
+    place_surface_z=0.68,
+    pick_surface_z=0.72,
+)
+
+
+class _KinematicWorld:
+    """Stand-in for robot + simulator: the hand (or the held object's centre) is where it is commanded, a walk
+    takes ``walk_s`` and ends at its goal, the weld engages the tick after it is commanded, the object follows the
+    hand while welded and rests on the target surface when its bottom reaches it."""
+
+    def __init__(self, walk_s: float = 3.0, dt: float = 0.01) -> None:
+        self.dt, self.walk_s, self.t = dt, walk_s, 0.0
+        self.pose = Pose2D(0.0, 0.0, 0.0)
+        self.hand = np.array([0.07, 0.23, 0.69])
+        self.obj = np.array(GEOMETRY.object_position)
+        self.weld, self.walk_end, self.fallen = False, None, False
+        self.offset = None
+
+    def inputs(self) -> FsmInputs:
+        surface = GEOMETRY.place_surface_z + GEOMETRY.object_half_size[2]
+        on_target = abs(self.obj[2] - surface) < 1e-3 and abs(self.obj[1] - GEOMETRY.place_target_xy[1]) < 0.1
+        return FsmInputs(
+            t=self.t,
+            hand_position=self.hand.copy(),
+            hand_rotation=np.eye(3),
+            hand_speed_mps=0.0,
+            com_speed_mps=0.0,
+            robot_pose=self.pose,
+            walk_frame=self.pose,
+            gait_done=self.walk_end is not None and self.t >= self.walk_end,
+            weld_engaged=self.weld,
+            object_position=self.obj.copy(),
+            object_on_target_surface=bool(on_target),
+            fallen=self.fallen,
+        )
+
+    def apply(self, cmd) -> None:
+        if cmd.walk_goal is not None:
+            self.start, self.goal, self.walk_end = self.pose, cmd.walk_goal, self.t + self.walk_s
+        if self.walk_end is not None:  # the robot moves smoothly from start to goal during the walk
+            s = min(max(1.0 - (self.walk_end - self.t) / self.walk_s, 0.0), 1.0)
+            a, b = self.start, self.goal
+            self.pose = Pose2D(a.x + s * (b.x - a.x), a.y + s * (b.y - a.y), a.yaw + s * (b.yaw - a.yaw))
+        if cmd.weld and not self.weld:
+            self.weld, self.offset = True, self.obj - self.hand
+        elif not cmd.weld:
+            self.weld = False
+        if cmd.hand is not None:
+            p = np.asarray(cmd.hand.position, dtype=float)
+            if cmd.hand.frame == "walk":
+                c, s = math.cos(self.pose.yaw), math.sin(self.pose.yaw)
+                p = np.array([self.pose.x + c * p[0] - s * p[1], self.pose.y + s * p[0] + c * p[1], p[2]])
+            if cmd.hand.point == "object":
+                p = p - self.offset
+            self.hand = p
+        if self.weld:
+            self.obj = self.hand + self.offset
+            floor = GEOMETRY.place_surface_z + GEOMETRY.object_half_size[2]
+            if abs(self.obj[1] - GEOMETRY.place_target_xy[1]) < 0.1 and self.obj[2] < floor:
+                self.obj[2] = floor  # the table holds it up: the object rests
+        self.t += self.dt
+
+
+def _run(fsm, world, seconds=120.0, before=None):
+    cmds = []
+    while world.t < seconds and fsm.phase not in (Phase.DONE, Phase.FAILED):
+        if before is not None:
+            before(world)
+        cmd = fsm.step(world.inputs())
+        cmds.append(cmd)
+        world.apply(cmd)
+    return cmds
+
+
+def test_state_machine_runs_every_phase_in_order():
+    fsm, world = LocoManipStateMachine(GEOMETRY), _KinematicWorld()
+    cmds = _run(fsm, world)
+    assert fsm.phase is Phase.DONE, fsm.failure_reason
+    assert [name for name, _ in fsm.history] == [p.name for p in Phase if p is not Phase.FAILED]
+    times = [t for _, t in fsm.history]
+    assert times == sorted(times)
+    # a walk goal is emitted exactly once per walk: to the table, to the target, one step back
+    goals = [c.walk_goal for c in cmds if c.walk_goal is not None]
+    assert len(goals) == 3
+    assert goals[0].x == pytest.approx(GEOMETRY.object_position[0] - fsm.config.standoff_m)
+    assert goals[1].y == pytest.approx(GEOMETRY.place_target_xy[1] - fsm.config.lateral_m)
+    # the weld is commanded only with the hand at the grasp pose, and off from the release on
+    first_weld = next(i for i, c in enumerate(cmds) if c.weld)
+    assert cmds[first_weld].phase is Phase.GRASP
+    assert fsm.grasp_error_m is not None and fsm.grasp_error_m < fsm.config.grasp_tolerance_m
+    assert not cmds[-1].weld
+    # the object ended on the target
+    assert world.obj[:2] == pytest.approx(GEOMETRY.place_target_xy, abs=1e-6)
+    # the payload is on only while the weld is commanded, and it is on while carrying
+    assert all(c.weld for c in cmds if c.payload)
+    assert all(c.payload for c in cmds if c.phase is Phase.WALK_WITH_OBJECT)
+
+
+def test_hand_references_are_continuous():
+    """Consecutive hand commands of the same frame and point never jump (paths start where the hand is)."""
+    fsm, world = LocoManipStateMachine(GEOMETRY), _KinematicWorld()
+    positions = []
+
+    def record(w):
+        positions.append(w.hand.copy())
+
+    _run(fsm, world, before=record)
+    steps = np.linalg.norm(np.diff(np.array(positions), axis=0), axis=1)
+    assert steps.max() < 0.01  # 1 cm per 10 ms tick at most
+
+
+@pytest.mark.parametrize(
+    "phase, stall",
+    [
+        ("WALK_TO_TABLE", lambda w: setattr(w, "walk_end", math.inf)),
+        ("REACH", lambda w: setattr(w, "hand", w.hand + [0.0, 0.0, 0.05] if w.t > 1 else w.hand)),
+    ],
+)
+def test_a_stalled_phase_times_out_with_a_reason(phase, stall):
+    config = FsmConfig(timeouts_s={**FsmConfig().timeouts_s, phase: 2.0})
+    fsm, world = LocoManipStateMachine(GEOMETRY, config), _KinematicWorld()
+
+    def before(w):
+        if fsm.phase.name == phase:
+            stall(w)
+
+    _run(fsm, world, before=before)
+    assert fsm.phase is Phase.FAILED
+    assert fsm.failure_reason.startswith(f"timeout in {phase}")
+    cmd = fsm.step(world.inputs())
+    assert cmd.phase is Phase.FAILED and cmd.hand is None and cmd.failure_reason == fsm.failure_reason
+
+
+def test_fall_and_drop_fail_immediately():
+    fsm, world = LocoManipStateMachine(GEOMETRY), _KinematicWorld()
+    _run(fsm, world, before=lambda w: setattr(w, "fallen", w.t > 1.0))
+    assert fsm.phase is Phase.FAILED and fsm.failure_reason.startswith("robot fell")
+
+    fsm, world = LocoManipStateMachine(GEOMETRY), _KinematicWorld()
+
+    def drop(w):
+        if fsm.phase is Phase.WALK_WITH_OBJECT:
+            w.weld, w.obj = False, np.array([w.obj[0], w.obj[1], 0.06])  # let go: on the floor
+
+    _run(fsm, world, before=drop)
+    assert fsm.phase is Phase.FAILED and fsm.failure_reason.startswith("object dropped")
+
+
+def test_fsm_config_is_validated():
+    with pytest.raises(ValueError, match="timeouts_s"):
+        FsmConfig(timeouts_s={"FLY": 1.0})
+    with pytest.raises(ValueError, match="lift_check_m"):
+        FsmConfig(lift_check_m=0.2)
+    with pytest.raises(ValueError, match="reach_s"):
+        FsmConfig(reach_s=0.0)
+
+
+def test_state_machine_imports_neither_simulator_nor_rigid_body_library():
+    code = "import sys, controllers.expert; print(any(m in sys.modules for m in ('mujoco', 'pinocchio')))"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "False"
+
+
+# ---------------------------------------------------------------------- hand paths
+def test_se3_segment_boundary_conditions():
+    rng = np.random.default_rng(3)
+    R0, R1 = so3_exp(rng.normal(size=3)), so3_exp(rng.normal(size=3))
+    p0, p1 = rng.normal(size=3), rng.normal(size=3)
+    seg = SE3Segment(p0, R0, p1, R1, 1.7)
+    p, R, v, w, a, dw = seg.sample(0.0)
+    np.testing.assert_allclose(p, p0, atol=1e-12)
+    np.testing.assert_allclose(R, R0, atol=1e-12)
+    for x in (v, w, a, dw):
+        np.testing.assert_allclose(x, 0.0, atol=1e-12)
+    p, R, v, w, a, dw = seg.sample(1.7)
+    np.testing.assert_allclose(p, p1, atol=1e-12)
+    np.testing.assert_allclose(R, R1, atol=1e-9)
+    for x in (v, w, a, dw):
+        np.testing.assert_allclose(x, 0.0, atol=1e-9)
+    # the angular velocity is the derivative of the rotation (finite difference), mid-path
+    h, t = 1e-6, 0.6
+    Rm, Rp = seg.sample(t - h)[1], seg.sample(t + h)[1]
+    w_fd = so3_log(Rp @ Rm.T) / (2 * h)
+    np.testing.assert_allclose(seg.sample(t)[3], w_fd, atol=1e-6)
+
+
+def test_numpy_so3_matches_pinocchio():
+    rng = np.random.default_rng(4)
+    for w in [*rng.normal(size=(20, 3)), np.zeros(3), np.array([np.pi - 1e-6, 0.0, 0.0]), 1e-9 * np.ones(3)]:
+        np.testing.assert_allclose(so3_exp(w), pin.exp3(w), atol=1e-9)
+        R = pin.exp3(w)
+        np.testing.assert_allclose(so3_exp(so3_log(R)), R, atol=1e-8)
+
+
+# ---------------------------------------------------------------------- payload
+def test_payload_is_part_of_the_dynamics(env):
+    from controllers.robot_model import PAYLOAD_FRAME
+
+    robot = env.robot
+    env.reset(seed=0)
+    q, v = env.pinocchio_state()
+    robot.update(q, v)
+    com0, mass0 = robot.com(q).copy(), robot.total_mass
+    offset, m = np.array([0.05, -0.01, -0.1]), 0.8
+    expected = robot.compute_com_with_load(q, m, "left_rubber_hand", offset)
+    g = np.linalg.norm(robot.gravity)
+    robot.attach_payload("left_rubber_hand", m, offset, np.diag([1e-3, 2e-3, 3e-3]))
+    try:
+        robot.update(q, v)
+        np.testing.assert_allclose(robot.com(q), expected, atol=1e-12)
+        # the shift is the load's moment over the total mass
+        p_load = robot.fk_frame(q, "left_rubber_hand").act(offset)
+        np.testing.assert_allclose(robot.com(q) - com0, m * (p_load - com0) / (mass0 + m), atol=1e-12)
+        # gravity: the base's vertical generalised force carries the load too
+        assert robot.nle(q, np.zeros(robot.nv))[2] == pytest.approx((mass0 + m) * g, rel=1e-9)
+        np.testing.assert_allclose(robot.fk_frame(q, PAYLOAD_FRAME).translation, p_load, atol=1e-12)
+        with pytest.raises(ValueError, match="already attached"):
+            robot.attach_payload("left_rubber_hand", m, offset)
+    finally:
+        robot.detach_payload()
+    robot.update(q, v)
+    np.testing.assert_allclose(robot.com(q), com0, atol=1e-12)
+    assert robot.total_mass == mass0 and robot.payload_mass == 0.0
+
+
+def test_grasp_moves_the_com_target_to_the_combined_com(env):
+    """Engaging the weld: the CoM task's target becomes the robot + object CoM at that instant (no jump)."""
+    from g1_locomanip_env.expert import LocoManipExpert
+
+    env.reset(seed=0)
+    expert = LocoManipExpert(env)
+    robot = env.robot
+    q, v = env.pinocchio_state()
+    robot.update(q, v)
+    before = robot.com(q).copy()
+    mass = float(env.model.body_mass[env.handles.object_body])
+    p_obj = env.data.xipos[env.handles.object_body].copy()
+    try:
+        expert._engage(t=0.0)
+        shift = mass * (p_obj - before) / (robot.total_mass)  # total_mass now includes the object
+        np.testing.assert_allclose(expert.grasp_com_shift_m, shift, atol=1e-9)
+        start, *_ = expert._com_plan.segment.sample(0.0)
+        np.testing.assert_allclose(start, before + shift, atol=1e-9)
+        assert env.grasp_active
+    finally:
+        expert._release(t=0.0)
+    assert not env.grasp_active and robot.payload_mass == 0.0
+
+
+def test_weld_disables_hand_object_contact_while_held(env):
+    env.reset(seed=0)
+    obj = env.handles.object_geom
+    before = int(env.model.geom_conaffinity[obj])
+    env.set_grasp(True)
+    assert env.model.geom_conaffinity[obj] == 0
+    env.set_grasp(False)
+    assert env.model.geom_conaffinity[obj] == before
+    env.set_grasp(True)
+    env.reset(seed=0)
+    assert env.model.geom_conaffinity[obj] == before and not env.grasp_active
+
+
+# ---------------------------------------------------------------------- randomisation
+def test_scene_randomisation_is_seeded_and_bounded():
+    from g1_locomanip_env.config import SceneConfig, SceneRandomization
+
+    base, rnd = SceneConfig(), SceneRandomization()
+    assert rnd.sample(base, 0) == base
+    a, b = rnd.sample(base, 7), rnd.sample(base, 7)
+    assert a == b and a != base
+    for seed in range(1, 30):
+        s = rnd.sample(base, seed)
+        assert abs(s.object_xy_m[0] - base.object_xy_m[0]) <= rnd.object_xy_m
+        assert abs(s.pick_table.height_m - base.pick_table.height_m) <= rnd.table_height_m
+        assert rnd.object_mass_kg[0] <= s.object_mass_kg <= rnd.object_mass_kg[1]
+        assert abs(s.place_target_xy_m[1] - base.place_target_xy_m[1]) <= rnd.target_xy_m
+        assert abs(s.floor_friction / base.floor_friction - 1) <= rnd.friction_rel
+    assert rnd.sample(base, 3, object_mass_kg=0.9).object_mass_kg == 0.9
+
+
+def test_env_reset_applies_the_seeded_scene():
+    from g1_locomanip_env.config import SceneConfig, SceneRandomization
+    from g1_locomanip_env.env import G1LocoManipEnv
+
+    env = G1LocoManipEnv(randomize_scene=True)
+    env.reset(seed=5)
+    expected = SceneRandomization().sample(SceneConfig(), 5)
+    assert env.scene_config == expected
+    assert env.model.body_mass[env.handles.object_body] == pytest.approx(expected.object_mass_kg)
+    np.testing.assert_allclose(env.data.xpos[env.handles.object_body][:2], expected.object_xy_m, atol=1e-9)
+    env.reset(seed=0)
+    assert env.scene_config == SceneConfig()
+    env.reset(seed=0, options={"object_mass_kg": 0.9})
+    assert env.model.body_mass[env.handles.object_body] == pytest.approx(0.9)
+    with pytest.raises(ValueError, match="object_mass_kg"):
+        env.reset(options={"object_mass_kg": -1.0})
+    with pytest.raises(ValueError, match="unknown reset options"):
+        env.reset(options={"gravity": 0.0})
+    env.close()
+
+
+# ---------------------------------------------------------------------- end to end
+def test_nominal_capstone_end_to_end():
+    from g1_locomanip_env.scenarios import run_capstone
+
+    r = run_capstone(seed=0)
+    m = r["metrics"]
+    assert r["success"], m["failure_reason"]
+    assert [p["name"] for p in m["phases"]][-1] == "DONE"
+    assert m["placement_error_m"] < 0.05 and not m["object_dropped"] and not r["fell"]
+    assert m["hand_reach_error_m"] < 0.01
+    assert m["object_lift_height_m"] >= 0.08
+    assert m["steps_taken"] >= 4 + 4
+    assert r["qp"]["failures"] == 0
+    assert r["eom_residual_max"] < 1e-6 and r["torque_limit_violation_max_nm"] < 1e-6
+    assert r["friction_violation_max_n"] < 1e-6
+    # the payload moved the CoM target forward (the object is held in front) by ~ m d / (M + m)
+    assert m["grasp_com_shift_m"][0] > 0.0

@@ -115,6 +115,7 @@ class WholeBodyController:
         self._stance = (True, True)
         #: Posture gains before the per-arm scaling of active hands (see set_posture_gains).
         self._posture_base = (self.posture.kp.copy(), self.posture.kd.copy(), self.posture.weights.copy())
+        self._standing_posture_kd = self.posture.kd.copy()
         self._arm_joints = {
             hand: [
                 i
@@ -137,8 +138,8 @@ class WholeBodyController:
 
     def set_hand_active(self, hand: str, active: bool) -> None:
         """Switch the task of ``hand`` (a name in ``HANDS``) on or off; an active hand's arm joints get their
-        posture stiffness scaled by ``reach_posture_scale`` and their posture weight capped at the standing one
-        (a stiffer walking posture would otherwise hold the arm against the hand)."""
+        posture stiffness scaled by ``reach_posture_scale`` and their posture weight and damping capped at the
+        standing ones (a stiffer walking posture would otherwise hold the arm against the hand)."""
         if hand not in self.hands:
             raise ValueError(f"unknown hand {hand!r}; valid: {list(self.hands)}")
         self.hands[hand].enabled = bool(active)
@@ -162,10 +163,11 @@ class WholeBodyController:
     def _apply_posture_gains(self) -> None:
         kp, kd, w = (x.copy() for x in self._posture_base)
         for name, task in self.hands.items():
-            if task.enabled:  # the hand owns its arm: posture only damps it, with the standing weight at most
+            if task.enabled:  # the hand owns its arm: posture only damps it, with the standing gains at most
                 arm = self._arm_joints[name]
                 kp[arm] *= self.config.reach_posture_scale
                 w[arm] = np.minimum(w[arm], self.config.posture.weight)
+                kd[arm] = np.minimum(kd[arm], self._standing_posture_kd[arm])
         self.posture.set_gains(kp, kd)
         self.posture.set_weight(w)
 

@@ -103,6 +103,7 @@ class LocoManipExpert:
         self.fsm = LocoManipStateMachine(self.geometry, self.fsm_config)
         self.robot = env.robot
         self._hand_fid = self.robot.frame_id(GRASP_HAND)
+        self._pelvis_fid = self.robot.frame_id("pelvis")
         self._com_plan: _Plan | None = None
         self._posture_plan: _Plan | None = None
         self._pelvis_plan: tuple[float, SO3Path] | None = None
@@ -142,10 +143,10 @@ class LocoManipExpert:
 
     # ------------------------------------------------------------------ measurement
     def walk_frame(self) -> Pose2D:
-        """Frame of "walk" hand commands: the CoM reference in xy, the pelvis reference's heading."""
-        c = self.controller
-        R = c.pelvis.rotation_ref
-        return Pose2D(float(c.com.position_ref[0]), float(c.com.position_ref[1]), math.atan2(R[1, 0], R[0, 0]))
+        """Frame of "walk" hand commands: the pelvis as measured (xy and heading), so that what the hand holds
+        while walking is held relative to the body (the arm does not take part in the gait's sway)."""
+        T = self.robot.placement(self._pelvis_fid)
+        return Pose2D(float(T.translation[0]), float(T.translation[1]), math.atan2(T.rotation[1, 0], T.rotation[0, 0]))
 
     def robot_pose(self) -> Pose2D:
         left, right = (sole_pose4(self.controller, s) for s in ("left", "right"))
@@ -237,20 +238,15 @@ class LocoManipExpert:
         return s.q, s.v
 
     def _from_walk_frame(self, p, R_rel, v, a):
-        """Walk-frame (CoM reference xy, heading; z absolute) pose/velocity/acceleration in the world. The
-        frame's own velocity and acceleration are the CoM reference's (its turning rate is neglected)."""
-        com = self.controller.com
+        """Walk-frame (pelvis xy and heading; z absolute) pose/velocity/acceleration in the world. The frame's
+        own velocity is the pelvis's measured one (its turning rate and acceleration are neglected)."""
         f = self.walk_frame()
         cy, sy = math.cos(f.yaw), math.sin(f.yaw)
         R = np.array([[cy, -sy, 0.0], [sy, cy, 0.0], [0.0, 0.0, 1.0]])
         origin = np.array([f.x, f.y, 0.0])
-        planar = np.array([1.0, 1.0, 0.0])
-        return (
-            origin + R @ p,
-            R @ R_rel,
-            R @ v + planar * com._ref_vel,
-            R @ a + planar * com._ref_acc,
-        )
+        v_pelvis = self.robot.jacobian_lwa(self._pelvis_fid)[:3] @ self.robot.v
+        v_pelvis[2] = 0.0
+        return origin + R @ p, R @ R_rel, R @ v + v_pelvis, R @ a
 
     def _object_inertia_in_hand(self) -> tuple[float, NDArray[np.float64], NDArray[np.float64]]:
         """Mass, CoM (hand frame) and rotational inertia about the CoM (hand axes) of the object, from MuJoCo."""

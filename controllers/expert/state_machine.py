@@ -164,7 +164,7 @@ class FsmInputs:
     hand_speed_mps: float
     com_speed_mps: float
     robot_pose: Pose2D  # feet midpoint and heading
-    walk_frame: Pose2D  # the frame "walk" hand commands are relative to (the runner's: CoM reference xy, heading)
+    walk_frame: Pose2D  # the frame "walk" hand commands are relative to (the runner's; the pelvis in ours)
     gait_done: bool  # the walking plan (if any) has ended and settled
     weld_engaged: bool
     object_position: NDArray[np.float64]  # (3,) centre, world
@@ -175,8 +175,8 @@ class FsmInputs:
 @dataclass(frozen=True)
 class HandCommand:
     """Left-hand reference: pose, velocity and acceleration (world axes). In ``frame="walk"`` the pose,
-    velocity and acceleration are relative to the walking frame (the gait's CoM reference in xy, its heading),
-    with z absolute: the runner composes them with the gait's plan."""
+    velocity and acceleration are relative to the walking frame (:attr:`FsmInputs.walk_frame`: planar, z
+    absolute); the runner composes them with that frame each tick."""
 
     position: NDArray[np.float64]
     rotation: NDArray[np.float64]

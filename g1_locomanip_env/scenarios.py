@@ -455,7 +455,13 @@ def run_capstone(
         raise ValueError(f"object_mass must be finite and > 0 kg, got {object_mass}")
     if not (math.isfinite(max_seconds) and max_seconds > 0):
         raise ValueError(f"max_seconds must be finite and > 0, got {max_seconds}")
-    env = G1LocoManipEnv(render_mode="rgb_array" if video else None, randomize_scene=not nominal)
+    env = G1LocoManipEnv(
+        render_mode="rgb_array" if video else None,
+        randomize_scene=not nominal,
+        camera="capstone",
+        width=800,
+        height=600,
+    )
     env.reset(seed=seed, options=None if object_mass is None else {"object_mass_kg": object_mass})
     expert = LocoManipExpert(env, solver=solver)
     recorder = _Recorder(env, video)

@@ -29,6 +29,8 @@
     <light name="fill" pos="2 -2 3" dir="-0.5 0.5 -1" diffuse="0.3 0.3 0.3" castshadow="false"/>
     <geom name="floor" type="plane" size="0 0 0.05" material="floor" contype="1" conaffinity="14" condim="3"/>
     <camera name="overview" pos="0.3 -3.2 1.7" xyaxes="0.987 -0.159 0 0.053 0.326 0.944"/>
+    <!-- behind the robot's left shoulder, looking at both tables: the capstone's view -->
+    <camera name="capstone" pos="-1.0 2.1 1.7" xyaxes="-0.829 -0.559 0 0.190 -0.281 0.941" fovy="50"/>
 
     <body name="pick_table">
       <geom name="pick_table_top" type="box" size="0.1 0.1 0.01" material="wood" contype="1" conaffinity="14"/>

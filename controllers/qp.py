@@ -147,7 +147,11 @@ class WholeBodyQP:
         self._last_built_mask: NDArray[np.bool_] | None = None
         self._E = self.C[self._tau_rows]  # view: tau = E y + h_a
         self._Jc = np.zeros((3 * nc, nv))
-        self._f_diag = np.arange(nv, self.n)
+        self._reg_diag = np.concatenate([np.full(nv, self.config.reg_qdd), np.full(self.n - nv, self.config.reg_f)])
+        T = self.config.limit_horizon_s
+        # joint-limit avoidance: qdd in 2 (q_lim -+ margin - q - v T) / T^2, precomputed parts
+        self._limit_hi = 2.0 * (robot.q_upper - self.config.limit_margin_rad) / T**2
+        self._limit_lo = 2.0 * (robot.q_lower + self.config.limit_margin_rad) / T**2
 
         self.solver = make_solver(self.config.solver, self.n, self.n_eq, self.n_in)
         self._last_tau = np.zeros(na)
@@ -178,7 +182,7 @@ class WholeBodyQP:
         np.matmul(E.T, E, out=self.H)
         self.H *= cfg.reg_tau
         self.H[:nv, :nv] += Jw @ J
-        self.H.flat[:: self.n + 1] += np.concatenate([np.full(nv, cfg.reg_qdd), np.full(self.n - nv, cfg.reg_f)])
+        self.H.flat[:: self.n + 1] += self._reg_diag
         np.matmul(E.T, h_a, out=self.g)
         self.g *= cfg.reg_tau
         self.g[:nv] -= Jw @ rhs
@@ -208,14 +212,13 @@ class WholeBodyQP:
     def _joint_acceleration_bounds(self, qj: NDArray[np.float64], vj: NDArray[np.float64]):
         """|qdd| <= qdd_max, and constant acceleration over the horizon T keeps q inside the (margined) limits:
         q + v T + qdd T^2 / 2 in [q_lo, q_hi]."""
-        cfg, robot = self.config, self.robot
+        cfg = self.config
         T = cfg.limit_horizon_s
-        hi = 2.0 * (robot.q_upper - cfg.limit_margin_rad - qj - vj * T) / T**2
-        lo = 2.0 * (robot.q_lower + cfg.limit_margin_rad - qj - vj * T) / T**2
-        hi = np.clip(hi, -cfg.qdd_max, cfg.qdd_max)
-        lo = np.clip(lo, -cfg.qdd_max, cfg.qdd_max)
+        shift = 2.0 * (qj + vj * T) / T**2
+        bounds = np.clip(np.stack([self._limit_lo - shift, self._limit_hi - shift]), -cfg.qdd_max, cfg.qdd_max)
         # Beyond a limit already (or squeezed by velocity), keep the box non-empty: the pair is ordered.
-        return np.minimum(lo, hi), np.maximum(lo, hi)
+        bounds.sort(axis=0)
+        return bounds[0], bounds[1]
 
     # ------------------------------------------------------------------ solve
     def solve(self, terms: list[TaskTerm], contact_mask: NDArray[np.bool_]) -> WbcSolution:

@@ -459,8 +459,8 @@ def run_capstone(
         render_mode="rgb_array" if video else None,
         randomize_scene=not nominal,
         camera="capstone",
-        width=800,
-        height=600,
+        width=768,
+        height=576,  # multiples of 16: the video encoder takes them as they are
     )
     env.reset(seed=seed, options=None if object_mass is None else {"object_mass_kg": object_mass})
     expert = LocoManipExpert(env, solver=solver)

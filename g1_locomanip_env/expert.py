@@ -183,7 +183,7 @@ class LocoManipExpert:
             if self.tracker.pattern is not None:
                 self._steps_before += self.tracker.pattern.n_steps
             self.tracker.start(t, cmd.walk_goal)
-            self._com_plan = None
+            self._com_plan = self._pelvis_plan = None  # the gait owns the CoM and the pelvis from here
         if not cmd.walking and cmd.hand is not None and self.fsm.plan_count != self._plans_seen:
             self._plan_body(t)
         self._plans_seen = self.fsm.plan_count

@@ -36,6 +36,30 @@ class RawSolution:
     iterations: int
 
 
+def _single_threaded_openmp(proxqp) -> bool:
+    """Set the calling thread's OpenMP team size to 1 for proxsuite; True if it is 1 afterwards.
+
+    proxsuite's dense backend runs its linear algebra on OpenMP threads (two here). Its results then differ from
+    run to run in the last bits, and a closed loop amplifies that: two identical 6 s expert runs ended 1e-13 apart
+    with two threads and bitwise equal with one. At this problem size the threads gain nothing (the same solve
+    times were measured both ways). proxsuite has no setting for it, so the OpenMP runtime it loaded is told
+    directly (an already loaded library is shared by name); other libraries with their own runtime (torch bundles
+    one) are not affected.
+    """
+    import ctypes
+
+    if proxqp.omp_get_max_threads() == 1:
+        return True
+    for name in ("libgomp.so.1", "libomp.so", "libomp.dylib", "libiomp5.so"):
+        try:
+            ctypes.CDLL(name).omp_set_num_threads(1)
+        except (OSError, AttributeError):
+            continue
+        if proxqp.omp_get_max_threads() == 1:
+            return True
+    return False
+
+
 class ProxsuiteSolver:
     """proxsuite ProxQP, dense backend with box constraints: ``init`` once, then ``update`` + ``solve``
     warm-started every tick."""
@@ -47,6 +71,8 @@ class ProxsuiteSolver:
         import proxsuite
 
         self._proxqp = proxsuite.proxqp
+        #: Whether proxsuite runs single-threaded (reproducible to the bit); see _single_threaded_openmp.
+        self.single_threaded = _single_threaded_openmp(self._proxqp)
         self.n, self.n_eq, self.n_in = n, n_eq, n_in
         # eps_abs 1e-7 N (or m/s^2): ten times inside the controller's acceptance tolerance on the EoM residual;
         # with the proximal weight rho 1e-7 (default 1e-6) walking QPs take 2.7 warm iterations instead of 3.7.

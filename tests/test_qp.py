@@ -203,3 +203,13 @@ def test_friction_pyramid_is_inside_the_cone():
         ContactConfig(n_faces=3)
     with pytest.raises(ValueError, match="mu"):
         ContactConfig(mu=0.0)
+
+
+def test_proxsuite_runs_single_threaded():
+    """Its OpenMP threads make results differ in the last bits from run to run (see solvers.py)."""
+    import proxsuite
+
+    from controllers.solvers import ProxsuiteSolver
+
+    solver = ProxsuiteSolver(4, 1, 1)
+    assert solver.single_threaded and proxsuite.proxqp.omp_get_max_threads() == 1

@@ -6,8 +6,8 @@ with ``n`` faces is the inner approximation of the Coulomb cone ``|f_t| <= mu fz
     (cos(theta_k) fx + sin(theta_k) fy) - mu cos(pi / n) fz <= 0,    theta_k = 2 pi k / n,
 
 so any force inside the pyramid is inside the true cone. Normal forces are bounded ``fz_min <= fz <= fz_max`` on
-active points and ``0 <= fz <= 0`` on inactive ones; with fz = 0 the pyramid forces fx = fy = 0 as well, so a
-contact switch changes bounds only, never the QP's dimensions.
+active points; on inactive ones all three components are boxed to zero (and the QP switches their rows off), so
+a contact switch changes bounds only, never the QP's dimensions.
 
 Centre of pressure: each foot's CoP ``c = sum_i fz_i p_i / sum_i fz_i`` must stay ``d`` metres inside every edge
 of its sole quadrilateral (inward normal ``n_e`` through corner ``a_e``). Multiplied by ``sum_i fz_i >= 0`` that
@@ -15,7 +15,7 @@ is linear in the forces:
 
     sum_i fz_i (n_e . (p_i - a_e) - d) >= 0,
 
-four rows per foot; a lifted foot has fz = 0 and satisfies them trivially. The ZMP of both feet together is a
+four rows per foot, constant (they depend on distances within the sole only); a lifted foot has fz = 0. The ZMP of both feet together is a
 convex combination of the two CoPs, so it keeps the same margin inside the support polygon.
 """
 

@@ -15,8 +15,9 @@ is linear in the forces:
 
     sum_i fz_i (n_e . (p_i - a_e) - d) >= 0,
 
-four rows per foot, constant (they depend on distances within the sole only); a lifted foot has fz = 0. The ZMP of both feet together is a
-convex combination of the two CoPs, so it keeps the same margin inside the support polygon.
+four rows per foot, constant (they depend on distances within the sole only); a lifted foot has fz = 0.
+The ZMP of both feet together is a convex combination of the two CoPs, so it keeps the same margin inside the
+support polygon.
 """
 
 from __future__ import annotations

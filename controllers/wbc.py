@@ -202,9 +202,11 @@ class WholeBodyController:
         self.qp.reset()
 
     # ------------------------------------------------------------------ tick
-    def compute(self, state: RobotState) -> WbcSolution:
-        """One control tick at ``state``: model update, task terms, QP (with its fallbacks)."""
-        self.robot.update(state.q, state.v)
+    def compute(self, state: RobotState, *, model_updated: bool = False) -> WbcSolution:
+        """One control tick at ``state``: model update, task terms, QP (with its fallbacks). ``model_updated``:
+        the caller has just run ``robot.update(state.q, state.v)`` (it is not run twice)."""
+        if not model_updated:
+            self.robot.update(state.q, state.v)
         terms = [task.compute(self.robot) for task in self.tasks.values() if task.enabled]
         return self.qp.solve(terms, self.contacts.point_mask(self._stance))
 

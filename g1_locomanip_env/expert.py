@@ -15,6 +15,7 @@ QP's M, h and CoM include it. The CoM task's target moves to the combined robot 
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass, replace
 
 import mujoco
@@ -25,8 +26,9 @@ from numpy.typing import NDArray
 from controllers.expert import FsmCommand, FsmConfig, FsmInputs, LocoManipStateMachine, Phase, TaskGeometry
 from controllers.gait import GaitConfig, Pose2D, midpoint
 from controllers.ik import whole_body_ik
-from controllers.locomotion import GaitTracker, sole_pose4
+from controllers.locomotion import GaitTracker
 from controllers.qp import WbcSolution
+from controllers.robot_description import FEET, sole_frame_name
 from controllers.robot_model import PAYLOAD_FRAME, PAYLOAD_HAND
 from controllers.trajectory import QuinticSegment, SO3Path
 from controllers.wbc import TaskGains, WbcConfig, WholeBodyController
@@ -104,6 +106,8 @@ class LocoManipExpert:
         self.robot = env.robot
         self._hand_fid = self.robot.frame_id(GRASP_HAND)
         self._pelvis_fid = self.robot.frame_id("pelvis")
+        self._sole_fids = [self.robot.frame_id(sole_frame_name(foot)) for foot in FEET]
+        self.tick_ms = math.nan
         self._com_plan: _Plan | None = None
         self._posture_plan: _Plan | None = None
         self._pelvis_plan: tuple[float, SO3Path] | None = None
@@ -123,12 +127,15 @@ class LocoManipExpert:
         """Measure, step the state machine, set the references, solve; torques are written to ``ctrl``."""
         env, robot = self.env, self.robot
         t = float(env.data.time)
+        t0 = time.perf_counter()
         state = env.bridge.state(env.data)
         robot.update(state.q, state.v)
+        read_ms = (time.perf_counter() - t0) * 1e3
         self.inputs = self._measure(t)
         self.command = self.fsm.step(self.inputs)
-        self._apply(self.command, t)
-        self.solution = self.loop.tick()
+        self._apply(self.command, t)  # leaves the model at this state (payload changes and plans re-update it)
+        self.solution = self.loop.tick(state, read_ms=read_ms)  # its tick time: state read + update + QP + ctrl
+        self.tick_ms = (time.perf_counter() - t0) * 1e3  # the whole expert tick, measurement to ctrl
         return self.solution
 
     @property
@@ -149,8 +156,12 @@ class LocoManipExpert:
         return Pose2D(float(T.translation[0]), float(T.translation[1]), math.atan2(T.rotation[1, 0], T.rotation[0, 0]))
 
     def robot_pose(self) -> Pose2D:
-        left, right = (sole_pose4(self.controller, s) for s in ("left", "right"))
-        return midpoint(Pose2D(left[0], left[1], left[3]), Pose2D(right[0], right[1], right[3]))
+        """Feet midpoint and mean heading, from the soles at the present state."""
+        soles = []
+        for fid in self._sole_fids:
+            T = self.robot.placement(fid)
+            soles.append(Pose2D(T.translation[0], T.translation[1], math.atan2(T.rotation[1, 0], T.rotation[0, 0])))
+        return midpoint(*soles)
 
     def _measure(self, t: float) -> FsmInputs:
         env, robot = self.env, self.robot

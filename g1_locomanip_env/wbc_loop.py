@@ -13,6 +13,7 @@ import mujoco
 
 from controllers.diagnostics import QPStats
 from controllers.qp import WbcSolution
+from controllers.state import RobotState
 from controllers.wbc import WholeBodyController
 from g1_locomanip_env.bridge import MujocoPinocchioBridge
 
@@ -31,13 +32,17 @@ class WbcLoop:
         self.stats = QPStats()
         self.last: WbcSolution | None = None
 
-    def tick(self) -> WbcSolution:
-        """One controller tick: read the state, solve, write the torques (not stepping the physics)."""
+    def tick(self, state: RobotState | None = None, *, read_ms: float = 0.0) -> WbcSolution:
+        """One controller tick: read the state, solve, write the torques (not stepping the physics). A caller that
+        has read ``state`` from this data and updated the controller's model at it passes it in, with the time
+        that took (``read_ms``, added to the recorded tick time so a tick always spans state read to ctrl)."""
         t0 = time.perf_counter()
-        state = self.bridge.state(self.data)
-        sol = self.controller.compute(state)
+        if state is None:
+            sol = self.controller.compute(self.bridge.state(self.data))
+        else:
+            sol = self.controller.compute(state, model_updated=True)
         self.bridge.write_torques(self.data, sol.tau)
-        self.stats.record(sol, (time.perf_counter() - t0) * 1e3)
+        self.stats.record(sol, (time.perf_counter() - t0) * 1e3 + read_ms)
         self.last = sol
         return sol
 

@@ -11,6 +11,8 @@ from controllers.tasks.base import Task
 
 __all__ = ["OrientationTask"]
 
+_I3 = np.eye(3)
+
 
 class OrientationTask(Task):
     """Track a world orientation (3x3 rotation) of ``frame`` with angular velocity/acceleration feed-forward."""
@@ -35,7 +37,7 @@ class OrientationTask(Task):
         angular_acceleration: ArrayLike | None = None,
     ) -> None:
         R = np.array(rotation, dtype=float)
-        if R.shape != (3, 3) or not np.all(np.isfinite(R)) or not np.allclose(R.T @ R, np.eye(3), atol=1e-6):
+        if R.shape != (3, 3) or not np.all(np.isfinite(R)) or np.abs(R.T @ R - _I3).max() > 1e-6:
             raise ValueError(f"{self.name}: reference must be a 3x3 rotation matrix")
         self.rotation_ref = R
         self._set_feedforward(angular_velocity, angular_acceleration)

@@ -237,28 +237,23 @@ class G1WholeBodyModel:
         return self.total_mass - self._robot_mass
 
     def attach_payload(
-        self,
-        frame: str,
-        mass: float,
-        com_offset: NDArray[np.float64],
-        inertia: NDArray[np.float64] | None = None,
+        self, mass: float, com_offset: NDArray[np.float64], inertia: NDArray[np.float64] | None = None
     ) -> None:
-        """Make a grasped body part of the link that holds it: its mass ``mass`` (kg), CoM at ``com_offset`` (m,
-        in ``frame``'s axes) and rotational inertia ``inertia`` (3, 3) about its CoM (frame axes; default a point
-        mass) are added to the inertia of ``frame``'s parent joint. Every dynamic quantity (M, h, CoM, centroidal
+        """Make a body grasped by ``PAYLOAD_HAND`` part of the link that holds it: its mass ``mass`` (kg), CoM at
+        ``com_offset`` (m, in the hand frame's axes) and rotational inertia ``inertia`` (3, 3) about its CoM (hand
+        axes; default a point mass) are added to the inertia of the hand's parent joint, and ``PAYLOAD_FRAME``
+        moves to the payload's CoM. Every dynamic quantity (M, h, CoM, centroidal
         momentum) then includes it, so the QP plans with the load. One payload at a time; the state must be
         updated again (``update``) before the next read."""
         if self._payload is not None:
             raise ValueError("a payload is already attached; detach_payload() first")
-        if frame != PAYLOAD_HAND:
-            raise ValueError(f"a payload can be attached to {PAYLOAD_HAND!r} only, got {frame!r}")
         if not (np.isfinite(mass) and mass > 0):
             raise ValueError(f"payload mass must be finite and > 0 kg, got {mass}")
         offset = np.asarray(com_offset, dtype=float)
         I = np.zeros((3, 3)) if inertia is None else np.asarray(inertia, dtype=float)
         if offset.shape != (3,) or I.shape != (3, 3) or not (np.isfinite(offset).all() and np.isfinite(I).all()):
             raise ValueError(f"com_offset must be (3,) and inertia (3, 3), finite; got {offset.shape}, {I.shape}")
-        f = self.model.frames[self.frame_id(frame)]
+        f = self.model.frames[self.frame_id(PAYLOAD_HAND)]
         joint = f.parentJoint
         load = f.placement.act(pin.Inertia(float(mass), offset, I))  # in the joint frame
         self._payload = (joint, pin.Inertia(self.model.inertias[joint]))

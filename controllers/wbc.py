@@ -115,7 +115,6 @@ class WholeBodyController:
         self._stance = (True, True)
         #: Posture gains before the per-arm scaling of active hands (see set_posture_gains).
         self._posture_base = (self.posture.kp.copy(), self.posture.kd.copy(), self.posture.weights.copy())
-        self._standing_posture_kd = self.posture.kd.copy()
         self._arm_joints = {
             hand: [
                 i
@@ -156,6 +155,11 @@ class WholeBodyController:
         self._apply_posture_gains()
 
     @property
+    def _standing_posture_kd(self) -> float:
+        cfg = self.config.posture
+        return 2.0 * math.sqrt(cfg.kp) if cfg.kd is None else cfg.kd
+
+    @property
     def posture_gains(self):
         """``(kp, kd, weight)`` (na,) copies of the posture gains before the active-hand scaling."""
         return tuple(x.copy() for x in self._posture_base)
@@ -167,7 +171,7 @@ class WholeBodyController:
                 arm = self._arm_joints[name]
                 kp[arm] *= self.config.reach_posture_scale
                 w[arm] = np.minimum(w[arm], self.config.posture.weight)
-                kd[arm] = np.minimum(kd[arm], self._standing_posture_kd[arm])
+                kd[arm] = np.minimum(kd[arm], self._standing_posture_kd)
         self.posture.set_gains(kp, kd)
         self.posture.set_weight(w)
 

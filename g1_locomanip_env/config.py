@@ -8,6 +8,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field, replace
 
+import numpy as np
+
 from controllers.robot_description import ACTUATED_JOINTS
 
 __all__ = ["SceneConfig", "SceneRandomization", "SimConfig", "StandPose", "TableConfig"]
@@ -93,8 +95,6 @@ class SceneRandomization:
 
     def sample(self, base: SceneConfig, seed: int, *, object_mass_kg: float | None = None) -> SceneConfig:
         """The scene of episode ``seed`` around ``base``; ``object_mass_kg`` overrides the sampled mass."""
-        import numpy as np
-
         if seed == 0:
             scene = base
         else:

@@ -38,7 +38,8 @@ from g1_locomanip_env.wbc_loop import WbcLoop
 __all__ = ["EXPERT_WBC_CONFIG", "LocoManipExpert", "object_surface_force", "task_geometry"]
 
 GRASP_HAND = PAYLOAD_HAND
-#: The capstone's controller: the default weights with the hand's orientation rows weighted lightly.
+#: The capstone's controller: the default weights, a stiffer hand (kp 400: the reach error at the grasp is the
+#: hand task's steady-state error against posture and balance).
 EXPERT_WBC_CONFIG = WbcConfig(hands=TaskGains(kp=400.0, weight=10.0))
 
 
@@ -68,8 +69,13 @@ def object_surface_force(env: G1LocoManipEnv, surface_geom: int) -> float:
 
 @dataclass
 class _Plan:
+    """A reference path started at ``t0``: ``segment.sample(t - t0)`` (a quintic or an SO(3) path)."""
+
     t0: float
-    segment: QuinticSegment
+    segment: QuinticSegment | SO3Path
+
+    def sample(self, t: float):
+        return self.segment.sample(t - self.t0)
 
 
 class LocoManipExpert:
@@ -107,10 +113,9 @@ class LocoManipExpert:
         self._hand_fid = self.robot.frame_id(GRASP_HAND)
         self._pelvis_fid = self.robot.frame_id("pelvis")
         self._sole_fids = [self.robot.frame_id(sole_frame_name(foot)) for foot in FEET]
-        self.tick_ms = math.nan
         self._com_plan: _Plan | None = None
         self._posture_plan: _Plan | None = None
-        self._pelvis_plan: tuple[float, SO3Path] | None = None
+        self._pelvis_plan: _Plan | None = None
         self._plans_seen = 0
         self.stand_posture = self.controller.posture.joints_ref.copy()
         self._steps_before = 0  # steps of the walks finished before the present one
@@ -127,7 +132,7 @@ class LocoManipExpert:
         """Measure, step the state machine, set the references, solve; torques are written to ``ctrl``."""
         env, robot = self.env, self.robot
         t = float(env.data.time)
-        t0 = time.perf_counter()
+        t0 = time.perf_counter()  # the state read and model update belong to the QP tick's recorded time
         state = env.bridge.state(env.data)
         robot.update(state.q, state.v)
         read_ms = (time.perf_counter() - t0) * 1e3
@@ -135,7 +140,6 @@ class LocoManipExpert:
         self.command = self.fsm.step(self.inputs)
         self._apply(self.command, t)  # leaves the model at this state (payload changes and plans re-update it)
         self.solution = self.loop.tick(state, read_ms=read_ms)  # its tick time: state read + update + QP + ctrl
-        self.tick_ms = (time.perf_counter() - t0) * 1e3  # the whole expert tick, measurement to ctrl
         return self.solution
 
     @property
@@ -199,16 +203,15 @@ class LocoManipExpert:
             self._plan_body(t)
         self._plans_seen = self.fsm.plan_count
         if self._posture_plan is not None:
-            c.posture.set_reference(*self._posture_plan.segment.sample(t - self._posture_plan.t0))
+            c.posture.set_reference(*self._posture_plan.sample(t))
         if cmd.walking:
             self.tracker.update(t)
         else:
             c.set_stance(True, True)
             if self._com_plan is not None:
-                c.com.set_reference(*self._com_plan.segment.sample(t - self._com_plan.t0))
+                c.com.set_reference(*self._com_plan.sample(t))
             if self._pelvis_plan is not None:
-                t0, path = self._pelvis_plan
-                c.pelvis.set_reference(*path.sample(t - t0))
+                c.pelvis.set_reference(*self._pelvis_plan.sample(t))
         task = c.hands[GRASP_HAND]
         if cmd.hand is None:
             if task.enabled:
@@ -238,15 +241,12 @@ class LocoManipExpert:
         if frame == "walk":
             goal = self._from_walk_frame(goal, np.eye(3), np.zeros(3), np.zeros(3))[0]
         target_frame = PAYLOAD_FRAME if point == "object" else GRASP_HAND
-        plan = whole_body_ik(robot, robot.q.copy(), {target_frame: goal}, com_target=c.com.position_ref.copy())
+        q, v = robot.q.copy(), robot.v.copy()
+        plan = whole_body_ik(robot, q, {target_frame: goal}, com_target=c.com.position_ref.copy())
         self._posture_plan = _Plan(t, QuinticSegment.between(c.posture.joints_ref.copy(), plan.q[7:], duration))
-        pelvis = robot.fk_frame(plan.q, "pelvis").rotation
-        self._pelvis_plan = (t, SO3Path(c.pelvis.rotation_ref.copy(), pelvis, duration))
-        robot.update(*self._state())  # the IK ran on its own data; fk_frame above moved the model's
-
-    def _state(self):
-        s = self.env.bridge.state(self.env.data)
-        return s.q, s.v
+        pelvis = robot.fk_frame(plan.q, "pelvis").rotation  # moves the model to plan.q ...
+        self._pelvis_plan = _Plan(t, SO3Path(c.pelvis.rotation_ref.copy(), pelvis, duration))
+        robot.update(q, v)  # ... and back to the present state
 
     def _from_walk_frame(self, p, R_rel, v, a):
         """Walk-frame (pelvis xy and heading; z absolute) pose/velocity/acceleration in the world. The frame's
@@ -277,7 +277,7 @@ class LocoManipExpert:
         mass, offset, inertia = self._object_inertia_in_hand()
         q, v = robot.q.copy(), robot.v.copy()
         before = robot.com(q)
-        robot.attach_payload(GRASP_HAND, mass, offset, inertia)
+        robot.attach_payload(mass, offset, inertia)
         robot.update(q, v)
         after = robot.com(q)
         self.grasp_com_shift_m = after - before

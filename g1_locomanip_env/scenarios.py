@@ -467,7 +467,7 @@ def run_capstone(
     recorder = _Recorder(env, video)
     robot, dt = env.robot, env.model.opt.timestep
     n_ticks = round(max_seconds / dt)
-    log = _CapstoneLog(n_ticks)
+    log = _CapstoneLog(n_ticks) if plots is not None else None  # traces only for the plots
     obj = env.handles.object_body
     z0 = float(env.data.xpos[obj, 2])
     lift, drift = 0.0, 0.0
@@ -489,7 +489,8 @@ def run_capstone(
             drift = max(drift, float(np.linalg.norm(rel - hands0, axis=1).max()))
         else:
             hands0 = None
-        log.record(k, env, expert, sol)
+        if log is not None:
+            log.record(k, env, expert, sol)
         recorder.maybe_capture(k)
         env.step_physics()
         if env.fallen():

@@ -223,7 +223,7 @@ def test_payload_is_part_of_the_dynamics(env):
     offset, m = np.array([0.05, -0.01, -0.1]), 0.8
     expected = robot.compute_com_with_load(q, m, "left_rubber_hand", offset)
     g = np.linalg.norm(robot.gravity)
-    robot.attach_payload("left_rubber_hand", m, offset, np.diag([1e-3, 2e-3, 3e-3]))
+    robot.attach_payload(m, offset, np.diag([1e-3, 2e-3, 3e-3]))
     try:
         robot.update(q, v)
         np.testing.assert_allclose(robot.com(q), expected, atol=1e-12)
@@ -234,7 +234,7 @@ def test_payload_is_part_of_the_dynamics(env):
         assert robot.nle(q, np.zeros(robot.nv))[2] == pytest.approx((mass0 + m) * g, rel=1e-9)
         np.testing.assert_allclose(robot.fk_frame(q, PAYLOAD_FRAME).translation, p_load, atol=1e-12)
         with pytest.raises(ValueError, match="already attached"):
-            robot.attach_payload("left_rubber_hand", m, offset)
+            robot.attach_payload(m, offset)
     finally:
         robot.detach_payload()
     robot.update(q, v)

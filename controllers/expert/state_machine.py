@@ -274,11 +274,6 @@ class LocoManipStateMachine:
         return self._grasp_error
 
     @property
-    def holding(self) -> bool:
-        """Between the grasp and the release: the hand's orientation references are the grasp's."""
-        return self._hold_R is not None
-
-    @property
     def hand_path(self) -> tuple[str, str, NDArray[np.float64], float] | None:
         """``(frame, point, final position, duration)`` of the present hand path, None when the hand is off."""
         if self._path is None:
@@ -423,7 +418,7 @@ class LocoManipStateMachine:
             if self._retreat_stage == 0 and self.path_done(x.t):
                 # hand clear above the object: step back with the hand at the ready pose
                 self._plan(x, [(self.ready_position(), c.ready_s)], frame="walk")
-                self._walk(Pose2D(x.robot_pose.x - c.step_back_m, x.robot_pose.y, x.robot_pose.yaw))
+                self._walk(x.robot_pose.compose(-c.step_back_m, 0.0))
                 self._retreat_stage = 1
             elif self._retreat_stage == 1 and self._walk_started and x.gait_done:
                 self._plan(x, [(self._rest_rel, c.ready_s)], frame="walk")  # away from the table: arm down
@@ -472,14 +467,7 @@ def _rz(yaw: float) -> NDArray[np.float64]:
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
-def _from_frame(pose: Pose2D, p: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Point ``p`` given in the planar frame ``pose`` (z absolute), in the world."""
-    c, s = math.cos(pose.yaw), math.sin(pose.yaw)
-    return np.array([pose.x + c * p[0] - s * p[1], pose.y + s * p[0] + c * p[1], p[2]])
-
-
 def _to_frame(pose: Pose2D, p: NDArray[np.float64]) -> NDArray[np.float64]:
     """World point ``p`` in the planar frame ``pose`` (xy rotated and shifted; z kept)."""
-    c, s = math.cos(pose.yaw), math.sin(pose.yaw)
-    dx, dy = p[0] - pose.x, p[1] - pose.y
-    return np.array([c * dx + s * dy, -s * dx + c * dy, p[2]])
+    dx, dy, _ = pose.relative(Pose2D(p[0], p[1], pose.yaw))
+    return np.array([dx, dy, p[2]])

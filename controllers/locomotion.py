@@ -107,6 +107,11 @@ class GaitTracker:
                 points.append(self._corners[side] @ R.T + [x, y])
         return convex_hull(np.vstack(points))
 
+    @property
+    def replan_pending(self) -> bool:
+        """A replan waits for the next step boundary (:meth:`set_goal`)."""
+        return self._pending is not None
+
     def done(self, t: float) -> bool:
         return self.pattern is not None and self._pending is None and self.pattern.done(t)
 

@@ -11,10 +11,34 @@ if "MUJOCO_GL" not in os.environ and not os.environ.get("DISPLAY"):
 
 import gymnasium  # noqa: E402
 
-from g1_locomanip_env.config import SceneConfig, SimConfig, StandPose, TableConfig  # noqa: E402
+from g1_locomanip_env.config import (  # noqa: E402
+    Perturbation,
+    RewardConfig,
+    SceneConfig,
+    SceneRandomization,
+    SimConfig,
+    StandPose,
+    TableConfig,
+)
 from g1_locomanip_env.env import ACTION_MODES, G1LocoManipEnv  # noqa: E402
+from g1_locomanip_env.layers import ResidualScales, TaskRanges  # noqa: E402
+from g1_locomanip_env.scripted import ScriptedExpert  # noqa: E402
 
-__all__ = ["ACTION_MODES", "ENV_ID", "G1LocoManipEnv", "SceneConfig", "SimConfig", "StandPose", "TableConfig"]
+__all__ = [
+    "ACTION_MODES",
+    "ENV_ID",
+    "G1LocoManipEnv",
+    "Perturbation",
+    "ResidualScales",
+    "RewardConfig",
+    "SceneConfig",
+    "SceneRandomization",
+    "ScriptedExpert",
+    "SimConfig",
+    "StandPose",
+    "TableConfig",
+    "TaskRanges",
+]
 
 ENV_ID = "G1LocoManip-v0"
 #: 60 s of simulated time at the default 50 Hz policy rate.

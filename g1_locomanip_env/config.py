@@ -12,7 +12,7 @@ import numpy as np
 
 from controllers.robot_description import ACTUATED_JOINTS
 
-__all__ = ["SceneConfig", "SceneRandomization", "SimConfig", "StandPose", "TableConfig"]
+__all__ = ["Perturbation", "RewardConfig", "SceneConfig", "SceneRandomization", "SimConfig", "StandPose", "TableConfig"]
 
 
 def _check_positive(name: str, *values: float) -> None:
@@ -118,6 +118,77 @@ class SceneRandomization:
         if object_mass_kg is not None:
             scene = replace(scene, object_mass_kg=float(object_mass_kg))
         return scene
+
+
+@dataclass(frozen=True, kw_only=True)
+class Perturbation:
+    """A harder variant of the task, applied on every reset on top of the episode's scene: a heavier object,
+    pushes on the pelvis while the object is held (each ``push_s`` long, every ``push_every_s``, horizontal, in a
+    direction drawn from the reset seed), and friction scaled (floor, tables, object)."""
+
+    object_mass_kg: float | None = None
+    push_n: float = 0.0
+    push_s: float = 0.2
+    push_every_s: float = 2.0
+    friction_scale: float = 1.0
+
+    def __post_init__(self) -> None:
+        if self.object_mass_kg is not None:
+            _check_positive("Perturbation.object_mass_kg", self.object_mass_kg)
+        _check_positive("Perturbation.push_s/push_every_s/friction_scale", self.push_s, self.push_every_s,
+                        self.friction_scale)
+        if not (math.isfinite(self.push_n) and self.push_n >= 0):
+            raise ValueError(f"Perturbation.push_n must be finite and >= 0, got {self.push_n}")
+
+    @property
+    def active(self) -> bool:
+        return self.object_mass_kg is not None or self.push_n > 0 or self.friction_scale != 1.0
+
+    def apply(self, scene: SceneConfig) -> SceneConfig:
+        """The scene with the heavier object and the scaled friction."""
+        k = self.friction_scale
+        return replace(
+            scene,
+            object_mass_kg=scene.object_mass_kg if self.object_mass_kg is None else float(self.object_mass_kg),
+            floor_friction=scene.floor_friction * k,
+            table_friction=scene.table_friction * k,
+            object_friction=scene.object_friction * k,
+        )
+
+
+@dataclass(frozen=True, kw_only=True)
+class RewardConfig:
+    """Weights of the reward terms (per env step). Stage terms (each in [0, 1] before its weight): ``approach``
+    (hand to the grasp pose: 1 - tanh(d / approach_scale_m)), ``grasp`` (object held), ``lift`` (held object's
+    height over where it lay, per ``lift_m``), ``carry`` (held and lifted object to the target: 1 - tanh(d /
+    carry_scale_m)), ``place`` (resting on the target surface within ``place_tolerance_m``, released). A stage
+    that has been passed pays its full value. Then ``success`` (once), ``fall`` and ``drop`` (once, negative) and
+    ``effort`` (-weight * mean((tau / tau_max)^2) over the step's ticks)."""
+
+    approach: float = 0.1
+    grasp: float = 0.1
+    lift: float = 0.2
+    carry: float = 0.2
+    place: float = 0.4
+    success: float = 100.0
+    fall: float = 100.0
+    drop: float = 100.0
+    effort: float = 0.1
+    approach_scale_m: float = 0.2
+    carry_scale_m: float = 0.3
+    lift_m: float = 0.08
+    place_tolerance_m: float = 0.05
+    #: Success also needs the robot to have stepped back: feet midpoint this far from the object (xy), standing.
+    retreat_distance_m: float = 0.4
+    still_speed_mps: float = 0.05
+
+    def __post_init__(self) -> None:
+        for name in ("approach", "grasp", "lift", "carry", "place", "success", "fall", "drop", "effort"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0):
+                raise ValueError(f"RewardConfig.{name} must be finite and >= 0, got {value}")
+        _check_positive("RewardConfig scales", self.approach_scale_m, self.carry_scale_m, self.lift_m,
+                        self.place_tolerance_m, self.retreat_distance_m, self.still_speed_mps)
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -17,6 +17,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, replace
+from typing import TYPE_CHECKING
 
 import mujoco
 import numpy as np
@@ -32,10 +33,23 @@ from controllers.robot_description import FEET, sole_frame_name
 from controllers.robot_model import PAYLOAD_FRAME, PAYLOAD_HAND
 from controllers.trajectory import QuinticSegment, SO3Path
 from controllers.wbc import TaskGains, WbcConfig, WholeBodyController
-from g1_locomanip_env.env import G1LocoManipEnv
 from g1_locomanip_env.wbc_loop import WbcLoop
 
-__all__ = ["EXPERT_WBC_CONFIG", "LocoManipExpert", "object_surface_force", "task_geometry"]
+if TYPE_CHECKING:
+    from controllers.robot_model import G1WholeBodyModel
+    from g1_locomanip_env.env import G1LocoManipEnv
+
+__all__ = [
+    "EXPERT_WBC_CONFIG",
+    "LocoManipExpert",
+    "engage_grasp",
+    "feet_midpoint",
+    "measure_fsm_inputs",
+    "object_surface_force",
+    "pelvis_frame",
+    "release_grasp",
+    "task_geometry",
+]
 
 GRASP_HAND = PAYLOAD_HAND
 #: The capstone's controller: the default weights, a stiffer hand (kp 400: the reach error at the grasp is the
@@ -65,6 +79,81 @@ def object_surface_force(env: G1LocoManipEnv, surface_geom: int) -> float:
             mujoco.mj_contactForce(m, d, i, force)
             total += max(force[0], 0.0)
     return total
+
+
+def pelvis_frame(robot: G1WholeBodyModel) -> Pose2D:
+    """The pelvis as measured (xy and heading) at the model's present state: the frame of "walk" hand commands,
+    so that what the hand holds while walking is held relative to the body."""
+    T = robot.placement(robot.frame_id("pelvis"))
+    return Pose2D(float(T.translation[0]), float(T.translation[1]), math.atan2(T.rotation[1, 0], T.rotation[0, 0]))
+
+
+def feet_midpoint(robot: G1WholeBodyModel) -> Pose2D:
+    """Feet midpoint and mean heading, from the soles at the model's present state."""
+    soles = []
+    for foot in FEET:
+        T = robot.placement(robot.frame_id(sole_frame_name(foot)))
+        soles.append(Pose2D(T.translation[0], T.translation[1], math.atan2(T.rotation[1, 0], T.rotation[0, 0])))
+    return midpoint(*soles)
+
+
+def object_weight_n(env: G1LocoManipEnv) -> float:
+    return float(env.model.body_mass[env.handles.object_body]) * float(np.linalg.norm(env.model.opt.gravity))
+
+
+def measure_fsm_inputs(env: G1LocoManipEnv, robot: G1WholeBodyModel, *, gait_done: bool) -> FsmInputs:
+    """What the state machine needs, measured now (``robot`` updated at the simulator's present state)."""
+    hand_fid = robot.frame_id(GRASP_HAND)
+    hand = robot.placement(hand_fid)
+    hand_speed = float(np.linalg.norm(robot.jacobian_lwa(hand_fid)[:3] @ robot.v))
+    on_surface = object_surface_force(env, env.handles.place_table_top) >= 0.2 * object_weight_n(env)
+    return FsmInputs(
+        t=float(env.data.time),
+        hand_position=hand.translation.copy(),
+        hand_rotation=hand.rotation.copy(),
+        hand_speed_mps=hand_speed,
+        com_speed_mps=float(np.linalg.norm(robot.data.vcom[0])),
+        robot_pose=feet_midpoint(robot),
+        walk_frame=pelvis_frame(robot),
+        gait_done=bool(gait_done),
+        weld_engaged=env.grasp_active,
+        object_position=env.data.xpos[env.handles.object_body].copy(),
+        object_on_target_surface=bool(on_surface),
+        fallen=env.fallen(),
+    )
+
+
+def _object_inertia_in_hand(env: G1LocoManipEnv) -> tuple[float, NDArray[np.float64], NDArray[np.float64]]:
+    """Mass, CoM (hand frame) and rotational inertia about the CoM (hand axes) of the object, from MuJoCo."""
+    m, d, obj = env.model, env.data, env.handles.object_body
+    hand = m.body(GRASP_HAND).id
+    R_hand = d.xmat[hand].reshape(3, 3)
+    R_inertial = d.ximat[obj].reshape(3, 3)  # principal axes of the object's inertia, world
+    offset = R_hand.T @ (d.xipos[obj] - d.xpos[hand])
+    R = R_hand.T @ R_inertial
+    inertia = R @ np.diag(m.body_inertia[obj]) @ R.T
+    return float(m.body_mass[obj]), offset, inertia
+
+
+def engage_grasp(env: G1LocoManipEnv, robot: G1WholeBodyModel) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Weld the object to the hand where it is and add it to the model's hand link (privileged: its mass and
+    inertia from MuJoCo). Returns the model's CoM before and after (the model stays at its present state)."""
+    env.set_grasp(True)
+    mass, offset, inertia = _object_inertia_in_hand(env)
+    q, v = robot.q.copy(), robot.v.copy()
+    before = robot.com(q)
+    robot.attach_payload(mass, offset, inertia)
+    robot.update(q, v)
+    return before, robot.com(q)
+
+
+def release_grasp(env: G1LocoManipEnv, robot: G1WholeBodyModel) -> NDArray[np.float64]:
+    """Release the weld and take the object out of the model; returns the model's CoM after."""
+    env.set_grasp(False)
+    q, v = robot.q.copy(), robot.v.copy()
+    robot.detach_payload()
+    robot.update(q, v)
+    return robot.com(q)
 
 
 @dataclass
@@ -110,9 +199,7 @@ class LocoManipExpert:
         self.geometry = task_geometry(env)
         self.fsm = LocoManipStateMachine(self.geometry, self.fsm_config)
         self.robot = env.robot
-        self._hand_fid = self.robot.frame_id(GRASP_HAND)
         self._pelvis_fid = self.robot.frame_id("pelvis")
-        self._sole_fids = [self.robot.frame_id(sole_frame_name(foot)) for foot in FEET]
         self._com_plan: _Plan | None = None
         self._posture_plan: _Plan | None = None
         self._pelvis_plan: _Plan | None = None
@@ -123,9 +210,9 @@ class LocoManipExpert:
         self.command: FsmCommand | None = None
         self.inputs: FsmInputs | None = None
         self.solution: WbcSolution | None = None
-        self.object_weight_n = float(env.model.body_mass[env.handles.object_body]) * float(
-            np.linalg.norm(env.model.opt.gravity)
-        )
+        self.object_weight_n = object_weight_n(env)
+        self.walk_goal: Pose2D | None = None  # the goal the state machine gave the present (or last) walk
+        self._goal_shift = np.zeros(3)  # (dx, dy, dyaw) of the walk goal asked by set_residual
 
     # ------------------------------------------------------------------ tick
     def tick(self) -> WbcSolution:
@@ -154,38 +241,46 @@ class LocoManipExpert:
 
     # ------------------------------------------------------------------ measurement
     def walk_frame(self) -> Pose2D:
-        """Frame of "walk" hand commands: the pelvis as measured (xy and heading), so that what the hand holds
-        while walking is held relative to the body (the arm does not take part in the gait's sway)."""
-        T = self.robot.placement(self._pelvis_fid)
-        return Pose2D(float(T.translation[0]), float(T.translation[1]), math.atan2(T.rotation[1, 0], T.rotation[0, 0]))
+        """Frame of "walk" hand commands (:func:`pelvis_frame`): the arm does not take part in the gait's sway."""
+        return pelvis_frame(self.robot)
 
     def robot_pose(self) -> Pose2D:
-        """Feet midpoint and mean heading, from the soles at the present state."""
-        soles = []
-        for fid in self._sole_fids:
-            T = self.robot.placement(fid)
-            soles.append(Pose2D(T.translation[0], T.translation[1], math.atan2(T.rotation[1, 0], T.rotation[0, 0])))
-        return midpoint(*soles)
+        return feet_midpoint(self.robot)
+
+    @property
+    def gait_done(self) -> bool:
+        return self.tracker.pattern is not None and self.tracker.done(float(self.env.data.time))
 
     def _measure(self, t: float) -> FsmInputs:
-        env, robot = self.env, self.robot
-        hand = robot.placement(self._hand_fid)
-        hand_speed = float(np.linalg.norm(robot.jacobian_lwa(self._hand_fid)[:3] @ robot.v))
-        on_surface = object_surface_force(env, env.handles.place_table_top) >= 0.2 * self.object_weight_n
-        return FsmInputs(
-            t=t,
-            hand_position=hand.translation.copy(),
-            hand_rotation=hand.rotation.copy(),
-            hand_speed_mps=hand_speed,
-            com_speed_mps=float(np.linalg.norm(robot.data.vcom[0])),
-            robot_pose=self.robot_pose(),
-            walk_frame=self.walk_frame(),
-            gait_done=self.tracker.pattern is not None and self.tracker.done(t),
-            weld_engaged=env.grasp_active,
-            object_position=env.data.xpos[env.handles.object_body].copy(),
-            object_on_target_surface=bool(on_surface),
-            fallen=env.fallen(),
-        )
+        return measure_fsm_inputs(self.env, self.robot, gait_done=self.gait_done)
+
+    # ------------------------------------------------------------------ residuals (the env's residual mode)
+    def set_residual(
+        self,
+        hand_offset: NDArray[np.float64] | None = None,
+        com_offset: NDArray[np.float64] | None = None,
+        goal_shift: NDArray[np.float64] | None = None,
+    ) -> None:
+        """Residuals on the references this expert sets, held until changed: a shift (m, world) of the hand's
+        target (whatever point it tracks, while its task is on) and of the CoM target, and a shift
+        ``(dx, dy, dyaw)`` (m, m, rad; world) of the present walk's goal. ``None`` (or zeros) for none: the
+        references are then exactly the expert's. A goal shift takes effect at the walk's next step boundary;
+        it is replanned at most once per step, when it differs from the planned one by > 5 mm or 0.01 rad."""
+        c = self.controller
+        c.hands[GRASP_HAND].set_offset(hand_offset if hand_offset is not None and np.any(hand_offset) else None)
+        c.com.set_offset(com_offset if com_offset is not None and np.any(com_offset) else None)
+        if goal_shift is None:
+            return
+        goal_shift = np.asarray(goal_shift, dtype=float)
+        d = goal_shift - self._goal_shift
+        if max(abs(d[0]), abs(d[1])) <= 5e-3 and abs(d[2]) <= 0.01:
+            return
+        t, tracker = float(self.env.data.time), self.tracker
+        walking = self.command is not None and self.command.walking and self.walk_goal is not None
+        if walking and tracker.pattern is not None and not tracker.done(t) and not tracker.replan_pending:
+            g = self.walk_goal
+            tracker.set_goal(t, Pose2D(g.x + goal_shift[0], g.y + goal_shift[1], g.yaw + goal_shift[2]))
+            self._goal_shift = goal_shift.copy()
 
     # ------------------------------------------------------------------ command -> references
     def _apply(self, cmd: FsmCommand, t: float) -> None:
@@ -198,6 +293,7 @@ class LocoManipExpert:
             if self.tracker.pattern is not None:
                 self._steps_before += self.tracker.pattern.n_steps
             self.tracker.start(t, cmd.walk_goal)
+            self.walk_goal, self._goal_shift = cmd.walk_goal, np.zeros(3)
             self._com_plan = self._pelvis_plan = None  # the gait owns the CoM and the pelvis from here
         if not cmd.walking and cmd.hand is not None and self.fsm.plan_count != self._plans_seen:
             self._plan_body(t)
@@ -259,36 +355,13 @@ class LocoManipExpert:
         v_pelvis[2] = 0.0
         return origin + R @ p, R @ R_rel, R @ v + v_pelvis, R @ a
 
-    def _object_inertia_in_hand(self) -> tuple[float, NDArray[np.float64], NDArray[np.float64]]:
-        """Mass, CoM (hand frame) and rotational inertia about the CoM (hand axes) of the object, from MuJoCo."""
-        m, d, obj = self.env.model, self.env.data, self.env.handles.object_body
-        hand = m.body(GRASP_HAND).id
-        R_hand = d.xmat[hand].reshape(3, 3)
-        R_inertial = d.ximat[obj].reshape(3, 3)  # principal axes of the object's inertia, world
-        com_w = d.xipos[obj]
-        offset = R_hand.T @ (com_w - d.xpos[hand])
-        R = R_hand.T @ R_inertial
-        inertia = R @ np.diag(m.body_inertia[obj]) @ R.T
-        return float(m.body_mass[obj]), offset, inertia
-
     def _engage(self, t: float) -> None:
-        env, robot, c = self.env, self.robot, self.controller
-        env.set_grasp(True)
-        mass, offset, inertia = self._object_inertia_in_hand()
-        q, v = robot.q.copy(), robot.v.copy()
-        before = robot.com(q)
-        robot.attach_payload(mass, offset, inertia)
-        robot.update(q, v)
-        after = robot.com(q)
+        before, after = engage_grasp(self.env, self.robot)
         self.grasp_com_shift_m = after - before
-        target = c.com.position_ref.copy()  # over the stance
+        target = self.controller.com.position_ref.copy()  # over the stance
         self._com_plan = _Plan(t, QuinticSegment.between(after, target, self.com_shift_s))
 
     def _release(self, t: float) -> None:
-        env, robot, c = self.env, self.robot, self.controller
-        env.set_grasp(False)
-        q, v = robot.q.copy(), robot.v.copy()
-        robot.detach_payload()
-        robot.update(q, v)
-        target = c.com.position_ref.copy()
-        self._com_plan = _Plan(t, QuinticSegment.between(robot.com(q), target, self.com_shift_s))
+        after = release_grasp(self.env, self.robot)
+        target = self.controller.com.position_ref.copy()
+        self._com_plan = _Plan(t, QuinticSegment.between(after, target, self.com_shift_s))

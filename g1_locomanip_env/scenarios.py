@@ -126,7 +126,7 @@ def standing_setup(
 ) -> tuple[G1LocoManipEnv, WholeBodyController, WbcLoop]:
     """Env at the ``stand`` keyframe and a controller holding it: CoM, feet and pelvis at their start, posture =
     the stand pose, both feet in contact."""
-    env = G1LocoManipEnv(render_mode="rgb_array" if video else None, scene=scene)
+    env = G1LocoManipEnv(render_mode="rgb_array" if video else None, scene=scene, action_mode="torque")
     env.reset(seed=seed)
     config = config or WbcConfig()
     config = replace(config, qp=replace(config.qp, solver=solver), dt=env.model.opt.timestep)
@@ -457,6 +457,7 @@ def run_capstone(
         raise ValueError(f"max_seconds must be finite and > 0, got {max_seconds}")
     env = G1LocoManipEnv(
         render_mode="rgb_array" if video else None,
+        action_mode="torque",  # the expert below writes the torques itself, tick by tick
         randomize_scene=not nominal,
         camera="capstone",
         width=768,

@@ -17,6 +17,8 @@ from collections import Counter
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
+from g1_locomanip_env.stats import wilson_interval
+
 
 def parse_seeds(text: str) -> list[int]:
     """``"1-40"``, ``"0,3,7"`` or a mix (``"0,10-12"``)."""
@@ -39,16 +41,6 @@ def _run(seed: int, solver: str) -> dict:
     from g1_locomanip_env.scenarios import run_capstone
 
     return run_capstone(seed=seed, solver=solver)
-
-
-def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
-    """95% Wilson score interval of a success rate."""
-    if n == 0:
-        return (math.nan, math.nan)
-    p = successes / n
-    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
-    return (max(0.0, centre - half), min(1.0, centre + half))
 
 
 def main(argv: list[str] | None = None) -> int:

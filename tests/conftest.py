@@ -13,7 +13,7 @@ def robot() -> G1WholeBodyModel:
 
 @pytest.fixture(scope="session")
 def env() -> G1LocoManipEnv:
-    env = G1LocoManipEnv()
+    env = G1LocoManipEnv(action_mode="torque")
     yield env
     env.close()
 

@@ -1,6 +1,6 @@
-"""The Gymnasium env: registration, checkers, scene, weld, bad input, determinism, rendering."""
+"""The Gymnasium env's simulator layer (torque mode): registration, scene, weld, bad input, determinism, rendering.
+The action modes, the expert and the vector envs: test_env_modes.py."""
 
-import warnings
 
 import gymnasium as gym
 import mujoco
@@ -26,25 +26,6 @@ def test_registered_and_contract():
     env.close()
 
 
-def test_gymnasium_check_env_no_warnings():
-    from gymnasium.utils.env_checker import check_env
-
-    env = gym.make(ENV_ID).unwrapped
-    with warnings.catch_warnings():
-        warnings.simplefilter("error")
-        check_env(env)
-
-
-def test_sb3_check_env_no_warnings():
-    pytest.importorskip("stable_baselines3")
-    from stable_baselines3.common.env_checker import check_env
-
-    env = G1LocoManipEnv()
-    with warnings.catch_warnings():
-        warnings.simplefilter("error")
-        check_env(env, warn=True)
-
-
 def test_scene_matches_config(env):
     cfg = env.scene_config
     env.reset(seed=0)
@@ -63,10 +44,10 @@ def test_scene_matches_config(env):
 
 
 def test_only_meaningful_pairs_collide():
-    env = G1LocoManipEnv()
+    env = G1LocoManipEnv(action_mode="torque")
     env.reset(seed=0)
     for _ in range(100):  # let the robot fall: limbs hit the floor, only feet/hands may register contacts
-        env.step(env.action_space.sample() * 0.3)
+        env.step(np.append(env.action_space.sample()[:23] * 0.3, -1.0))
     m, d = env.model, env.data
     feet = {g for geoms in env.handles.foot_geoms for g in geoms}
     allowed_robot = feet | set(env.handles.hand_geoms)
@@ -79,21 +60,21 @@ def test_only_meaningful_pairs_collide():
 
 
 def test_robot_rests_on_floor_then_falls_without_torque():
-    env = G1LocoManipEnv()
+    env = G1LocoManipEnv(action_mode="torque")
     env.reset(seed=0)
     m, d = env.model, env.data
     mujoco.mj_step(m, d, nstep=5)
     floor_contacts = [c for c in d.contact[: d.ncon] if env.handles.floor_geom in (c.geom1, c.geom2)]
     assert len(floor_contacts) == 8  # all foot spheres carry load
     for _ in range(200):
-        *_, terminated, _, _ = env.step(np.zeros(23, dtype=np.float32))
+        *_, terminated, _, _ = env.step(_torques(np.zeros(23)))
         if terminated:
             break
     assert terminated, "a torque-free robot must fall and terminate the episode"
 
 
 def test_weld_toggles_and_holds_found_pose():
-    env = G1LocoManipEnv()
+    env = G1LocoManipEnv(action_mode="torque")
     env.reset(seed=0)
     m, d = env.model, env.data
     hand, obj = m.body("left_rubber_hand").id, env.handles.object_body
@@ -127,10 +108,15 @@ def _snapshot(env):
     return env.data.qpos.copy(), env.data.qvel.copy(), env.data.time, env.data.ctrl.copy()
 
 
-@pytest.mark.parametrize("bad", [np.full(23, np.nan), np.full(23, np.inf), np.zeros(22), np.zeros((23, 1))])
+def _torques(a):
+    """A torque-mode action: normalised torques, grasp off."""
+    return np.append(np.asarray(a, dtype=np.float32), np.float32(-1.0))
+
+
+@pytest.mark.parametrize("bad", [np.full(24, np.nan), np.full(24, np.inf), np.zeros(23), np.zeros((24, 1))])
 def test_bad_action_rejected_state_unchanged(env, bad):
     env.reset(seed=0)
-    env.step(np.full(23, 0.05, dtype=np.float32))
+    env.step(_torques(np.full(23, 0.05)))
     before = _snapshot(env)
     with pytest.raises(ValueError, match="action"):
         env.step(bad)
@@ -140,13 +126,14 @@ def test_bad_action_rejected_state_unchanged(env, bad):
 
 
 def test_out_of_range_action_is_clipped():
-    env = G1LocoManipEnv()
+    env = G1LocoManipEnv(action_mode="torque")
     env.reset(seed=0)
-    big = np.full(23, 5.0, dtype=np.float32)
+    big = _torques(np.full(23, 5.0))
     obs_big = env.step(big)[0]
     np.testing.assert_allclose(env.bridge.read_torques(env.data), env.robot.tau_max)
+    assert not env.grasp_active  # grasp on, but the hand is nowhere near the object: ignored
     env.reset(seed=0)
-    obs_one = env.step(np.ones(23, dtype=np.float32))[0]
+    obs_one = env.step(_torques(np.ones(23)))[0]
     np.testing.assert_array_equal(obs_big, obs_one)
 
 
@@ -161,6 +148,8 @@ def test_out_of_range_action_is_clipped():
         ({"camera": "drone"}, "camera must be one of"),
         ({"fall_height_m": float("nan")}, "fall_height_m"),
         ({"scene": "table"}, "scene must be a SceneConfig"),
+        ({"perturbation": 3}, "perturbation must be a Perturbation"),
+        ({"drop_height_m": -1.0}, "drop_height_m"),
     ],
 )
 def test_invalid_arguments_raise(kwargs, match):
@@ -177,12 +166,12 @@ def test_invalid_scene_config_raises():
 
 def test_reward_is_sum_of_terms_and_seeded_runs_are_deterministic():
     def rollout():
-        env = G1LocoManipEnv()
+        env = G1LocoManipEnv(action_mode="torque")
         obs, _ = env.reset(seed=3)
         rng = np.random.default_rng(3)
         out = [obs]
         for _ in range(20):
-            obs, reward, terminated, truncated, info = env.step(rng.uniform(-0.2, 0.2, 23).astype(np.float32))
+            obs, reward, terminated, truncated, info = env.step(_torques(rng.uniform(-0.2, 0.2, 23)))
             terms = sum(v for k, v in info.items() if k.startswith("reward_"))
             assert reward == pytest.approx(terms)
             out.append(obs)

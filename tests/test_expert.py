@@ -301,7 +301,7 @@ def test_env_reset_applies_the_seeded_scene():
     from g1_locomanip_env.config import SceneConfig, SceneRandomization
     from g1_locomanip_env.env import G1LocoManipEnv
 
-    env = G1LocoManipEnv(randomize_scene=True)
+    env = G1LocoManipEnv(randomize_scene=True, action_mode="torque")
     env.reset(seed=5)
     expected = SceneRandomization().sample(SceneConfig(), 5)
     assert env.scene_config == expected

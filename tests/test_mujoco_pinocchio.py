@@ -109,7 +109,7 @@ def test_torques_written_by_name(env):
 
 def test_armature_mirrored_in_both_engines():
     armature = {name: 0.01 for name in ACTUATED_JOINTS}
-    env = G1LocoManipEnv(sim=SimConfig(armature=armature))
+    env = G1LocoManipEnv(sim=SimConfig(armature=armature), action_mode="torque")
     assert isinstance(env.bridge, MujocoPinocchioBridge)
     q, v = random_state(env.robot, np.random.default_rng(7))
     _set(env, q, v)

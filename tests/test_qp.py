@@ -205,11 +205,14 @@ def test_friction_pyramid_is_inside_the_cone():
         ContactConfig(mu=0.0)
 
 
-def test_proxsuite_runs_single_threaded():
-    """Its OpenMP threads make results differ in the last bits from run to run (see solvers.py)."""
-    import proxsuite
+def test_proxsuite_runs_single_threaded_in_its_baseline_build():
+    """Its OpenMP threads, and its AVX2 / AVX-512 kernels, make results differ in the last bits from run to run
+    (see solvers.py)."""
+    import proxsuite  # noqa: I001  (after controllers.solvers, which chose the build)
 
-    from controllers.solvers import ProxsuiteSolver
+    from controllers.solvers import PROXSUITE_BASELINE_BUILD, ProxsuiteSolver
 
     solver = ProxsuiteSolver(4, 1, 1)
     assert solver.single_threaded and proxsuite.proxqp.omp_get_max_threads() == 1
+    assert solver.baseline_build and proxsuite._submodule.__name__ == PROXSUITE_BASELINE_BUILD
+    assert solver.reproducible

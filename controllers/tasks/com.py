@@ -1,4 +1,4 @@
-"""Centre-of-mass task (3): e = c_ref - c, J = J_com (world axes)."""
+"""Centre-of-mass task (3): e = c_ref (+ offset) - c, J = J_com (world axes)."""
 
 from __future__ import annotations
 
@@ -19,6 +19,12 @@ class CoMTask(Task):
     ) -> None:
         super().__init__(name=name, dim=3, kp=kp, kd=kd, weight=weight)
         self.position_ref = np.zeros(3)
+        #: Added to the reference when set (e.g. a policy's residual); None leaves the reference as it is.
+        self.offset: NDArray[np.float64] | None = None
+
+    def set_offset(self, offset: ArrayLike | None) -> None:
+        """A shift (m, world) of the tracked position on top of the reference; ``None`` for none."""
+        self.offset = None if offset is None else self._vector("offset", offset, 3)
 
     def set_reference(
         self, position: ArrayLike, velocity: ArrayLike | None = None, acceleration: ArrayLike | None = None
@@ -29,7 +35,8 @@ class CoMTask(Task):
     def error_terms(self, robot: G1WholeBodyModel):
         d = robot.data
         J = d.Jcom
-        e = self.position_ref - d.com[0]
+        ref = self.position_ref if self.offset is None else self.position_ref + self.offset
+        e = ref - d.com[0]
         e_dot = self._ref_vel - d.vcom[0]
         return e, e_dot, J, d.acom[0]
 

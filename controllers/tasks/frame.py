@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 import pinocchio as pin
-from numpy.typing import ArrayLike
+from numpy.typing import ArrayLike, NDArray
 
 from controllers.robot_model import G1WholeBodyModel
 from controllers.tasks.base import Task
@@ -33,6 +33,12 @@ class FrameTask(Task):
         super().__init__(name=name or frame, dim=6, kp=kp, kd=kd, weight=weight)
         self.frame = frame
         self.pose_ref = pin.SE3.Identity()
+        #: Added to the reference's translation (e.g. a policy's residual); None leaves the reference as it is.
+        self.offset: NDArray[np.float64] | None = None
+
+    def set_offset(self, offset: ArrayLike | None) -> None:
+        """A shift (m, world) of the tracked position on top of the reference; ``None`` for none."""
+        self.offset = None if offset is None else self._vector("offset", offset, 3)
 
     def set_reference(
         self, pose: pin.SE3, velocity: ArrayLike | None = None, acceleration: ArrayLike | None = None
@@ -51,6 +57,8 @@ class FrameTask(Task):
         J = robot.jacobian_lwa(fid)
         e = np.empty(6)
         e[:3] = self.pose_ref.translation - T.translation
+        if self.offset is not None:
+            e[:3] += self.offset
         e[3:] = pin.log3(self.pose_ref.rotation @ T.rotation.T)
         e_dot = self._ref_vel - J @ robot.v
         return e, e_dot, J, robot.drift_lwa(fid)

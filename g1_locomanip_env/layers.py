@@ -1,0 +1,434 @@
+"""The env's action layers: how one policy action becomes torques over the ``n`` physics steps (2 ms) of an env step.
+
+* :class:`ResidualLayer` (``"residual"``): the scripted expert (state machine + gait + QP) runs every tick; the
+  action, scaled by :class:`ResidualScales`, shifts the expert's hand and CoM targets and moves its walking goal.
+  A zero action leaves the expert's references untouched (the same code path, bit for bit).
+* :class:`TaskLayer` (``"task"``): the action is the task-space command itself (:class:`TaskRanges`): where the
+  hand's grasp point goes, a walking velocity for the gait generator, grasp on/off; the QP makes the torques.
+* :class:`TorqueLayer` (``"torque"``): normalised joint torques held over the env step, and grasp on/off.
+
+Every layer keeps the same per-step record (:class:`StepRecord`: QP times and failures, torque effort) and a
+state-machine *monitor*: in residual mode it is the expert's own state machine; in the other modes the same state
+machine runs on the measured state once per env step (it only observes: its phase goes into the observation and
+its command, encoded by :func:`encode_task_action`, is the expert's action in ``info``).
+
+Grasp: the weld engages only with the hand's grasp point within ``grasp_gate_m`` of the expert's grasp pose
+(:meth:`LocoManipStateMachine.grasp_position`), otherwise the command is ignored (the weld would hold the object
+wherever it is, at any distance).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+from typing import TYPE_CHECKING
+
+import mujoco
+import numpy as np
+import pinocchio as pin
+from numpy.typing import NDArray
+
+from controllers.expert import FsmCommand, FsmConfig, LocoManipStateMachine, Phase
+from controllers.gait import GaitConfig, Pose2D
+from controllers.locomotion import GaitTracker
+from controllers.qp import WbcSolution
+from controllers.robot_model import PAYLOAD_FRAME
+from controllers.trajectory import QuinticSegment
+from controllers.wbc import WbcConfig, WholeBodyController
+from g1_locomanip_env.expert import (
+    EXPERT_WBC_CONFIG,
+    GRASP_HAND,
+    LocoManipExpert,
+    _Plan,
+    engage_grasp,
+    feet_midpoint,
+    measure_fsm_inputs,
+    pelvis_frame,
+    release_grasp,
+    task_geometry,
+)
+from g1_locomanip_env.wbc_loop import WbcLoop
+
+if TYPE_CHECKING:
+    from g1_locomanip_env.env import G1LocoManipEnv
+
+__all__ = [
+    "RESIDUAL_ACTIONS",
+    "TASK_ACTIONS",
+    "ResidualLayer",
+    "ResidualScales",
+    "StepRecord",
+    "TaskLayer",
+    "TaskRanges",
+    "TorqueLayer",
+    "encode_task_action",
+]
+
+#: Residual action layout: hand target shift (walking-frame axes), CoM target shift (walking-frame axes), rate of
+#: the walking goal's shift (heading axes, and turning).
+RESIDUAL_ACTIONS: tuple[str, ...] = ("hand_dx", "hand_dy", "hand_dz", "com_dx", "com_dy", "com_dz",
+                                     "walk_vx", "walk_vy", "walk_wz")
+#: Task action layout: the hand's grasp point in the walking frame (x, y; z absolute), a walking velocity command
+#: (heading axes, and turning), grasp (> 0: on).
+TASK_ACTIONS: tuple[str, ...] = ("hand_x", "hand_y", "hand_z", "walk_vx", "walk_vy", "walk_wz", "grasp")
+
+
+@dataclass(frozen=True, kw_only=True)
+class ResidualScales:
+    """What an action of 1 means in residual mode."""
+
+    hand_m: float = 0.05
+    com_m: float = 0.03
+    walk_mps: float = 0.10  # the walking goal moves at up to this speed (heading axes)
+    turn_rps: float = 0.20
+
+    def __post_init__(self) -> None:
+        for name in ("hand_m", "com_m", "walk_mps", "turn_rps"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0):
+                raise ValueError(f"ResidualScales.{name} must be finite and >= 0, got {value}")
+
+    def scale(self) -> NDArray[np.float64]:
+        return np.array([*3 * [self.hand_m], *3 * [self.com_m], self.walk_mps, self.walk_mps, self.turn_rps])
+
+
+@dataclass(frozen=True, kw_only=True)
+class TaskRanges:
+    """What the task actions in [-1, 1] map to."""
+
+    #: Box of the hand's grasp point: walking frame (pelvis xy and heading) in x, y; z absolute (m).
+    hand_low: tuple[float, float, float] = (-0.10, -0.20, 0.50)
+    hand_high: tuple[float, float, float] = (0.50, 0.50, 1.20)
+    hand_speed_mps: float = 0.5  # the hand's reference moves towards the commanded point at most this fast
+    walk_mps: tuple[float, float] = (0.3, 0.2)  # forward, sideways
+    turn_rps: float = 0.4
+    #: The gait walks to the feet midpoint composed with ``velocity * lookahead_s`` (replanned when the command
+    #: moves that goal by > 5 cm or 0.1 rad; a command below 5% of the range starts no walk).
+    lookahead_s: float = 4.0
+    grasp_gate_m: float = 0.03
+
+    def __post_init__(self) -> None:
+        if not all(lo < hi for lo, hi in zip(self.hand_low, self.hand_high, strict=True)):
+            raise ValueError(f"TaskRanges: hand_low {self.hand_low} must be below hand_high {self.hand_high}")
+        for name in ("hand_speed_mps", "turn_rps", "lookahead_s", "grasp_gate_m"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"TaskRanges.{name} must be finite and > 0, got {value}")
+        if not all(math.isfinite(v) and v > 0 for v in self.walk_mps):
+            raise ValueError(f"TaskRanges.walk_mps must be finite and > 0, got {self.walk_mps}")
+
+    @property
+    def walk_scale(self) -> NDArray[np.float64]:
+        return np.array([*self.walk_mps, self.turn_rps])
+
+    def hand_point(self, a: NDArray[np.float64]) -> NDArray[np.float64]:
+        lo, hi = np.array(self.hand_low), np.array(self.hand_high)
+        return lo + 0.5 * (a + 1.0) * (hi - lo)
+
+    def hand_action(self, p: NDArray[np.float64]) -> NDArray[np.float64]:
+        lo, hi = np.array(self.hand_low), np.array(self.hand_high)
+        return np.clip(2.0 * (p - lo) / (hi - lo) - 1.0, -1.0, 1.0)
+
+
+@dataclass
+class StepRecord:
+    """What one env step's ticks did."""
+
+    solve_ms: list[float] = field(default_factory=list)
+    failures: int = 0
+    status: str = "none"  # the last tick's solver status ("none": no QP in this mode)
+    fallback: str = "none"  # the last failed tick's fallback
+    effort: float = 0.0  # mean over ticks of mean((tau / tau_max)^2)
+    ticks: int = 0
+
+    def add(self, tau_normalised: NDArray[np.float64], sol: WbcSolution | None) -> None:
+        self.effort += (float(np.mean(tau_normalised**2)) - self.effort) / (self.ticks + 1)
+        self.ticks += 1
+        if sol is not None:
+            self.solve_ms.append(sol.solve_time_ms)
+            self.status = sol.status
+            if sol.failed:
+                self.failures += 1
+                self.fallback = sol.fallback
+
+
+def _yaw(yaw: float) -> NDArray[np.float64]:
+    c, s = math.cos(yaw), math.sin(yaw)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def _to_walk(frame: Pose2D, p_world: NDArray[np.float64]) -> NDArray[np.float64]:
+    rel = _yaw(frame.yaw).T @ (p_world - np.array([frame.x, frame.y, 0.0]))
+    rel[2] = p_world[2]
+    return rel
+
+
+def _from_walk(frame: Pose2D, p: NDArray[np.float64]) -> NDArray[np.float64]:
+    world = _yaw(frame.yaw) @ np.array([p[0], p[1], 0.0]) + np.array([frame.x, frame.y, 0.0])
+    world[2] = p[2]
+    return world
+
+
+def encode_task_action(
+    env: G1LocoManipEnv, cmd: FsmCommand | None, walk_goal: Pose2D | None, ranges: TaskRanges
+) -> NDArray[np.float32]:
+    """The state machine's command ``cmd`` as a task-mode action, at the present state (``env.robot`` updated at
+    it): the hand's target as the grasp point the task mode tracks (the hand, or the held object's centre), the
+    walking velocity that makes the task mode's gait walk to ``walk_goal``, and the weld."""
+    robot = env.robot
+    frame = pelvis_frame(robot)
+    held = env.grasp_active
+    tracked = robot.placement(robot.frame_id(PAYLOAD_FRAME if held and robot.payload_mass > 0 else GRASP_HAND))
+    if cmd is None or cmd.hand is None:
+        hand = tracked.translation.copy()  # hold where it is
+    else:
+        h = cmd.hand
+        p = _from_walk(frame, h.position) if h.frame == "walk" else np.asarray(h.position, dtype=float)
+        if (h.point == "object") != held:  # the command is for the other point: carry over their present offset
+            other = robot.placement(robot.frame_id(GRASP_HAND if held else PAYLOAD_FRAME)).translation
+            p = p + (tracked.translation - other)
+        hand = p
+    a = np.zeros(len(TASK_ACTIONS))
+    a[0:3] = ranges.hand_action(_to_walk(frame, hand))
+    if cmd is not None and cmd.walking and walk_goal is not None:
+        rel = np.array(feet_midpoint(robot).relative(walk_goal))
+        a[3:6] = np.clip(rel / ranges.lookahead_s / ranges.walk_scale, -1.0, 1.0)
+    a[6] = 1.0 if (cmd is not None and cmd.weld) else -1.0
+    return a.astype(np.float32)
+
+
+class _Monitor:
+    """The state machine run as an observer once per env step (task and torque modes)."""
+
+    def __init__(self, env: G1LocoManipEnv, config: FsmConfig) -> None:
+        self.env = env
+        self.fsm = LocoManipStateMachine(task_geometry(env), config)
+        self.command: FsmCommand | None = None
+        self.walk_goal: Pose2D | None = None
+
+    def step(self, gait_done: bool | None) -> None:
+        """``gait_done=None``: a walk counts as done when the robot stands still (no gait: torque mode)."""
+        env = self.env
+        state = env.bridge.state(env.data)
+        env.robot.update(state.q, state.v)
+        if gait_done is None:
+            gait_done = float(np.linalg.norm(env.robot.data.vcom[0])) < self.fsm.config.settle_speed_mps
+        self.command = self.fsm.step(measure_fsm_inputs(env, env.robot, gait_done=gait_done))
+        if self.command.walk_goal is not None:
+            self.walk_goal = self.command.walk_goal
+
+
+def _grasp_gate_ok(env: G1LocoManipEnv, fsm: LocoManipStateMachine, gate_m: float) -> bool:
+    robot = env.robot
+    state = env.bridge.state(env.data)
+    robot.update(state.q, state.v)
+    hand = robot.placement(robot.frame_id(GRASP_HAND)).translation
+    # the grasp pose relative to where the object is now (it may have been pushed)
+    obj0 = np.asarray(fsm.geometry.object_position)
+    target = fsm.grasp_position() + (env.data.xpos[env.handles.object_body] - obj0)
+    return float(np.linalg.norm(hand - target)) <= gate_m
+
+
+class ResidualLayer:
+    name = "residual"
+
+    def __init__(self, env: G1LocoManipEnv, scales: ResidualScales, ranges: TaskRanges, fsm: FsmConfig) -> None:
+        self.env, self.scales, self.ranges, self.fsm_config = env, scales, ranges, fsm
+        self.size = len(RESIDUAL_ACTIONS)
+        self.expert: LocoManipExpert | None = None
+
+    def reset(self) -> None:
+        self.expert = LocoManipExpert(self.env, fsm_config=self.fsm_config)
+        self._goal_shift = np.zeros(3)
+        self._goal_of: Pose2D | None = None  # the walk goal _goal_shift belongs to
+
+    def run(self, a: NDArray[np.float64], n: int) -> StepRecord:
+        env, ex = self.env, self.expert
+        r = a * self.scales.scale()
+        R = _yaw(pelvis_frame(env.robot).yaw)
+        walking = ex.command is not None and ex.command.walking
+        if walking:  # the goal moves at the commanded rate (heading axes), reset with every new walk
+            if ex.walk_goal is not None and ex.walk_goal is not self._goal_of:
+                self._goal_shift = np.zeros(3)
+            self._goal_shift = self._goal_shift + np.array([*(R[:2, :2] @ r[6:8]), r[8]]) * env.control_dt
+        self._goal_of = ex.walk_goal
+        ex.set_residual(R @ r[0:3], R @ r[3:6], self._goal_shift if walking else None)
+        rec = StepRecord()
+        limit = env.bridge.tau_limit
+        for _ in range(n):
+            sol = ex.tick()
+            mujoco.mj_step(env.model, env.data)
+            rec.add(sol.tau / limit, sol)
+        return rec
+
+    @property
+    def command(self) -> FsmCommand | None:
+        return self.expert.command
+
+    @property
+    def walk_goal(self) -> Pose2D | None:
+        return self.expert.walk_goal
+
+    @property
+    def phase(self) -> Phase:
+        return self.expert.phase
+
+    @property
+    def fsm(self) -> LocoManipStateMachine:
+        return self.expert.fsm
+
+    def expert_action(self) -> NDArray[np.float32]:
+        return encode_task_action(self.env, self.command, self.walk_goal, self.ranges)
+
+
+class TaskLayer:
+    name = "task"
+
+    def __init__(self, env: G1LocoManipEnv, ranges: TaskRanges, fsm: FsmConfig,
+                 wbc_config: WbcConfig | None = None, com_shift_s: float = 1.0) -> None:
+        self.env, self.ranges, self.fsm_config = env, ranges, fsm
+        base = wbc_config or EXPERT_WBC_CONFIG
+        self.wbc_config = replace(base, dt=env.model.opt.timestep)
+        self.gait_config = GaitConfig(dt=env.model.opt.timestep)
+        self.com_shift_s = com_shift_s
+        self.size = len(TASK_ACTIONS)
+
+    def reset(self) -> None:
+        env = self.env
+        env.robot.detach_payload()
+        state = env.bridge.state(env.data)
+        self.controller = c = WholeBodyController(env.robot, self.wbc_config)
+        c.hold_current(state)
+        c.set_hand_active(GRASP_HAND, True)
+        self.tracker = GaitTracker(c, self.gait_config)
+        self.loop = WbcLoop(env.model, env.data, env.bridge, c)
+        hand = env.robot.placement(env.robot.frame_id(GRASP_HAND))
+        self._hand_rotation = hand.rotation.copy()  # (the expert's hand task is position-only)
+        self._hand_ref = hand.translation.copy()
+        self._goal: Pose2D | None = None
+        self._com_plan: _Plan | None = None
+        self.monitor = _Monitor(env, self.fsm_config)
+        self.monitor.step(gait_done=False)
+
+    @property
+    def gait_done(self) -> bool:
+        return self.tracker.pattern is not None and self.tracker.done(float(self.env.data.time))
+
+    def run(self, a: NDArray[np.float64], n: int) -> StepRecord:
+        env, robot, c, rg = self.env, self.env.robot, self.controller, self.ranges
+        t = float(env.data.time)
+        state = env.bridge.state(env.data)
+        robot.update(state.q, state.v)
+        # grasp
+        if a[6] > 0 and not env.grasp_active and _grasp_gate_ok(env, self.monitor.fsm, rg.grasp_gate_m):
+            before, after = engage_grasp(env, robot)
+            self._com_plan = _Plan(t, QuinticSegment.between(after, c.com.position_ref.copy(), self.com_shift_s))
+        elif a[6] <= 0 and env.grasp_active:
+            after = release_grasp(env, robot)
+            self._com_plan = _Plan(t, QuinticSegment.between(after, c.com.position_ref.copy(), self.com_shift_s))
+        task = c.hands[GRASP_HAND]
+        point = PAYLOAD_FRAME if env.grasp_active else GRASP_HAND
+        if task.frame != point:
+            task.frame = point
+            self._hand_ref = robot.placement(robot.frame_id(point)).translation.copy()
+        # hand: towards the commanded point at a bounded speed, interpolated over the ticks
+        target = _from_walk(pelvis_frame(robot), rg.hand_point(a[0:3]))
+        delta = target - self._hand_ref
+        reach = rg.hand_speed_mps * env.control_dt
+        dist = float(np.linalg.norm(delta))
+        if dist > reach:
+            delta *= reach / dist
+        start = self._hand_ref
+        self._hand_ref = start + delta
+        twist = np.concatenate([delta / env.control_dt, np.zeros(3)])
+        # walking: a goal ahead of the feet midpoint
+        v = a[3:6]
+        if np.max(np.abs(v)) > 0.05:
+            goal = feet_midpoint(robot).compose(*(v * rg.walk_scale * rg.lookahead_s))
+            tr = self.tracker
+            if tr.pattern is None or tr.done(t):
+                tr.start(t, goal)
+                self._goal, self._com_plan = goal, None
+            elif not tr.replan_pending and self._goal is not None:
+                dx, dy, dyaw = self._goal.relative(goal)
+                if math.hypot(dx, dy) > 0.05 or abs(dyaw) > 0.1:
+                    tr.set_goal(t, goal)
+                    self._goal = goal
+        rec = StepRecord()
+        limit = env.bridge.tau_limit
+        for k in range(n):
+            tk = float(env.data.time)
+            if self.tracker.pattern is not None:
+                self.tracker.update(tk)
+            if self._com_plan is not None:
+                c.com.set_reference(*self._com_plan.sample(tk))
+            task.set_reference(pin.SE3(self._hand_rotation, start + (k + 1) / n * delta), twist)
+            sol = self.loop.tick()
+            mujoco.mj_step(env.model, env.data)
+            rec.add(sol.tau / limit, sol)
+        self.monitor.step(self.gait_done)
+        return rec
+
+    @property
+    def command(self) -> FsmCommand | None:
+        return self.monitor.command
+
+    @property
+    def walk_goal(self) -> Pose2D | None:
+        return self.monitor.walk_goal
+
+    @property
+    def phase(self) -> Phase:
+        return self.monitor.fsm.phase
+
+    @property
+    def fsm(self) -> LocoManipStateMachine:
+        return self.monitor.fsm
+
+    def expert_action(self) -> NDArray[np.float32]:
+        return encode_task_action(self.env, self.command, self.walk_goal, self.ranges)
+
+
+class TorqueLayer:
+    name = "torque"
+
+    def __init__(self, env: G1LocoManipEnv, ranges: TaskRanges, fsm: FsmConfig) -> None:
+        self.env, self.ranges, self.fsm_config = env, ranges, fsm
+        self.size = env.robot.na + 1
+
+    def reset(self) -> None:
+        self.monitor = _Monitor(self.env, self.fsm_config)
+        self.monitor.step(gait_done=None)
+
+    def run(self, a: NDArray[np.float64], n: int) -> StepRecord:
+        env = self.env
+        if a[-1] > 0 and not env.grasp_active and _grasp_gate_ok(env, self.monitor.fsm, self.ranges.grasp_gate_m):
+            env.set_grasp(True)
+        elif a[-1] <= 0 and env.grasp_active:
+            env.set_grasp(False)
+        tau = a[:-1] * env.bridge.tau_limit
+        env.bridge.write_torques(env.data, tau)
+        mujoco.mj_step(env.model, env.data, nstep=n)
+        rec = StepRecord()
+        rec.effort, rec.ticks = float(np.mean(a[:-1] ** 2)), n
+        self.monitor.step(gait_done=None)  # no gait in this mode: walks end when the robot stands still
+        return rec
+
+    @property
+    def command(self) -> FsmCommand | None:
+        return self.monitor.command
+
+    @property
+    def walk_goal(self) -> Pose2D | None:
+        return self.monitor.walk_goal
+
+    @property
+    def phase(self) -> Phase:
+        return self.monitor.fsm.phase
+
+    @property
+    def fsm(self) -> LocoManipStateMachine:
+        return self.monitor.fsm
+
+    def expert_action(self) -> NDArray[np.float32]:
+        return encode_task_action(self.env, self.command, self.walk_goal, self.ranges)

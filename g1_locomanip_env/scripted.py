@@ -1,0 +1,55 @@
+"""``ScriptedExpert``: the privileged scripted expert (state machine + gait + whole-body QP) as a policy, in every
+action mode of ``G1LocoManip-v0``.
+
+``expert = ScriptedExpert(env); action = expert.act(obs, info)``. It reads the simulator (privileged), not ``obs``:
+
+* residual mode: the zero action (the env runs the expert itself; a zero residual is the expert exactly);
+* task mode: the state machine's command encoded as a task action (hand target, walking velocity, grasp), from
+  the env's observing state machine at the present state;
+* torque mode: its own expert (state machine + gait + QP) ticked at the present state; the action is its torques
+  (normalised) and its weld. The torque is then held for the whole env step, so this is the expert only with
+  ``control_dt`` equal to the 2 ms physics step; at 50 Hz the held torques are a baseline, not the expert.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = ["ScriptedExpert"]
+
+
+class ScriptedExpert:
+    def __init__(self, env: gym.Env) -> None:
+        from g1_locomanip_env.env import G1LocoManipEnv
+
+        base = env.unwrapped
+        if not isinstance(base, G1LocoManipEnv):
+            raise ValueError(f"ScriptedExpert needs a G1LocoManip env, got {type(base).__name__}")
+        self.env = base
+        self._torque_expert = None
+        self._episode_of = None
+
+    def act(self, obs: NDArray[np.float32] | None = None, info: dict[str, Any] | None = None) -> NDArray[np.float32]:
+        env = self.env
+        mode = env.action_mode
+        if mode == "residual":
+            return np.zeros(env.action_space.shape, dtype=np.float32)
+        if mode == "task":
+            return env.expert_task_action()
+        return self._torque_action()
+
+    def _torque_action(self) -> NDArray[np.float32]:
+        from g1_locomanip_env.expert import LocoManipExpert
+
+        env = self.env
+        if self._torque_expert is None or self._episode_of is not env.layer.monitor:
+            # a new episode (the env's observing state machine is new on every reset)
+            self._torque_expert = LocoManipExpert(env, fsm_config=env.fsm_config)
+            self._episode_of = env.layer.monitor
+        sol = self._torque_expert.tick()
+        grasp = 1.0 if env.grasp_active else -1.0
+        return np.concatenate([sol.tau / env.bridge.tau_limit, [grasp]]).astype(np.float32)

@@ -61,10 +61,12 @@ Terminated on a fall (pelvis below ``fall_height_m``), a drop (object not held, 
 
 ## Info (plain Python / numpy values)
 ``time_s``, ``phase`` (name), ``phase_index``, ``success``, ``fallen``, ``dropped``, ``grasp_active``,
-``placement_error_m``, ``qp_solve_ms`` (mean of the step's ticks; 0 in torque mode), ``qp_solve_ms_max``,
-``qp_status`` (last tick's solver status, "none" in torque mode), ``qp_failures`` (this step), ``qp_failures_total``
-(episode), ``qp_fallback`` (last failed tick's fallback, or "none"), ``expert_action`` (the scripted expert's
-command as a task-mode action, float32 (7,)), ``reward_<term>``.
+``placement_error_m``, ``qp_status`` (last tick's solver status, "none" in torque mode), ``qp_iterations`` (summed
+over the step's ticks), ``qp_failures`` (this step), ``qp_failures_total`` (episode), ``qp_fallback`` (last failed
+tick's fallback, or "none"), ``expert_action`` (the scripted expert's command as a task-mode action, float32
+(7,)), ``reward_<term>``. With ``qp_timing=True`` also ``qp_solve_ms`` (mean of the step's solver times; 0 in
+torque mode) and ``qp_solve_ms_max``: off by default, because wall-clock times differ from run to run and the
+info of a step must be a function of the seed and the actions (Gymnasium's checker tests exactly that).
 
 ## Start state
 The ``stand`` keyframe: knees slightly bent, feet on the floor, the box on the pick table, the grasp weld off.
@@ -76,7 +78,7 @@ task harder on every reset.
 ``render_mode`` (None or "rgb_array"), ``action_mode``, ``control_dt`` (s, a multiple of the 2 ms physics
 timestep), ``scene``, ``sim``, ``randomize_scene``, ``randomization``, ``perturbation``, ``residual_scales``,
 ``task_ranges``, ``fsm_config``, ``rewards``, ``width``/``height``/``camera`` of rendered frames,
-``fall_height_m``, ``drop_height_m``.
+``fall_height_m``, ``drop_height_m``, ``qp_timing``.
 
 ## Version history
 * v0: residual, task and torque action modes; proprioception, object, target, phase, contacts.
@@ -166,6 +168,7 @@ class G1LocoManipEnv(gym.Env):
         task_ranges=None,
         fsm_config: FsmConfig | None = None,
         rewards: RewardConfig | None = None,
+        qp_timing: bool = False,
     ) -> None:
         from g1_locomanip_env.layers import ResidualLayer, ResidualScales, TaskLayer, TaskRanges, TorqueLayer
 
@@ -217,6 +220,7 @@ class G1LocoManipEnv(gym.Env):
         self.n_substeps = n_substeps
         self.fall_height_m = float(fall_height_m)
         self.drop_height_m = float(drop_height_m)
+        self.qp_timing = bool(qp_timing)
         self._width, self._height, self._camera = width, height, camera
         self._renderer: mujoco.Renderer | None = None
         self.metadata = {**self.metadata, "render_fps": round(1.0 / self.control_dt)}
@@ -485,7 +489,7 @@ class G1LocoManipEnv(gym.Env):
     def _info(self, m: dict[str, Any], record, terms: dict[str, float]) -> dict[str, Any]:
         solve = record.solve_ms
         phase = self.layer.phase
-        return {
+        info = {
             "time_s": float(self.data.time),
             "phase": phase.name,
             "phase_index": int(phase),
@@ -494,15 +498,18 @@ class G1LocoManipEnv(gym.Env):
             "dropped": m["dropped"],
             "grasp_active": m["held"],
             "placement_error_m": m["placement_error"],
-            "qp_solve_ms": float(np.mean(solve)) if solve else 0.0,
-            "qp_solve_ms_max": float(np.max(solve)) if solve else 0.0,
             "qp_status": record.status,
+            "qp_iterations": int(record.iterations),
             "qp_failures": int(record.failures),
             "qp_failures_total": int(self._episode["failures"]),
             "qp_fallback": record.fallback,
             "expert_action": self.layer.expert_action(),
             **{f"reward_{name}": float(value) for name, value in terms.items()},
         }
+        if self.qp_timing:
+            info["qp_solve_ms"] = float(np.mean(solve)) if solve else 0.0
+            info["qp_solve_ms_max"] = float(np.max(solve)) if solve else 0.0
+        return info
 
 
 def _xyzquat(pos: NDArray[np.float64], quat_wxyz: NDArray[np.float64]) -> NDArray[np.float64]:

@@ -135,6 +135,7 @@ class StepRecord:
     """What one env step's ticks did."""
 
     solve_ms: list[float] = field(default_factory=list)
+    iterations: int = 0  # solver iterations, summed over the ticks
     failures: int = 0
     status: str = "none"  # the last tick's solver status ("none": no QP in this mode)
     fallback: str = "none"  # the last failed tick's fallback
@@ -146,6 +147,7 @@ class StepRecord:
         self.ticks += 1
         if sol is not None:
             self.solve_ms.append(sol.solve_time_ms)
+            self.iterations += sol.iterations
             self.status = sol.status
             if sol.failed:
                 self.failures += 1

@@ -9,6 +9,8 @@ goal is taken at the next step boundary.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pinocchio as pin
 from numpy.typing import NDArray
@@ -25,6 +27,11 @@ __all__ = ["GaitTracker", "sole_pose4"]
 UPPER_BODY_WALKING_POSTURE = TaskGains(kp=50.0, weight=10.0)
 
 _SIDE_TO_FOOT = {foot.split("_")[0]: foot for foot in FEET}
+
+
+def _rz(yaw: float) -> NDArray[np.float64]:
+    c, s = math.cos(yaw), math.sin(yaw)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
 def sole_pose4(controller: WholeBodyController, side: str) -> NDArray[np.float64]:
@@ -54,6 +61,7 @@ class GaitTracker:
         self.pattern: WalkingPattern | None = None
         self._pending: WalkingPattern | None = None
         self._foot_weight = controller.feet[FEET[0]].weights.copy()
+        self._in_contact: dict[str, bool] = {}  # per side, as last weighted
         # sole corners in the sole frame (xy), per side
         self._corners = {foot.split("_")[0]: (foot_contact_points(foot) - sole_offset(foot))[:, :2] for foot in FEET}
 
@@ -131,10 +139,12 @@ class GaitTracker:
             x, y, z, yaw = state.pose
             vel = np.array([*state.vel[:3], 0.0, 0.0, state.vel[3]])
             acc = np.array([*state.acc[:3], 0.0, 0.0, state.acc[3]])
-            task.set_reference(pin.SE3(pin.rpy.rpyToMatrix(0.0, 0.0, yaw), np.array([x, y, z])), vel, acc)
-            task.set_weight(self._foot_weight * (1.0 if state.in_contact else self.swing_weight_scale))
+            task.set_reference(pin.SE3(_rz(yaw), np.array([x, y, z])), vel, acc)
+            if self._in_contact.get(side) != state.in_contact:
+                task.set_weight(self._foot_weight * (1.0 if state.in_contact else self.swing_weight_scale))
+                self._in_contact[side] = state.in_contact
             yaws.append(yaw)
-        mean_yaw = yaws[0] + 0.5 * np.arctan2(np.sin(yaws[1] - yaws[0]), np.cos(yaws[1] - yaws[0]))
-        c.pelvis.set_reference(pin.rpy.rpyToMatrix(0.0, 0.0, mean_yaw))
+        mean_yaw = yaws[0] + 0.5 * math.atan2(math.sin(yaws[1] - yaws[0]), math.cos(yaws[1] - yaws[0]))
+        c.pelvis.set_reference(_rz(mean_yaw))
         c.set_stance(*s.stance)
         return s

@@ -11,6 +11,8 @@ machine that uses them stays free of the rigid-body library.
 
 from __future__ import annotations
 
+import math
+
 from dataclasses import dataclass
 
 import numpy as np
@@ -109,12 +111,19 @@ class SO3Path:
     def __init__(self, R0: NDArray[np.float64], R1: NDArray[np.float64], duration: float) -> None:
         self.R0 = np.array(R0, dtype=float)
         self.axis_angle = so3_log(self.R0.T @ np.asarray(R1, dtype=float))  # in R0's axes
-        self._s = QuinticSegment.between(np.zeros(1), np.ones(1), duration)
+        if not (math.isfinite(duration) and duration > 0):
+            raise ValueError(f"duration must be finite and > 0, got {duration}")
+        self.duration = float(duration)
+        self._w = self.R0 @ self.axis_angle  # the axis is fixed in the world too: R0 exp(s w0) keeps R0 w0 invariant
 
     def sample(self, t: float) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
-        s, sd, sdd = (x[0] for x in self._s.sample(t))
-        w = self.R0 @ self.axis_angle  # the axis is fixed in the world too: R0 exp(s w0) keeps R0 w0 invariant
-        return self.R0 @ so3_exp(s * self.axis_angle), sd * w, sdd * w
+        # the minimum-jerk law s(t) from 0 to 1 (QuinticSegment's, in scalars: this runs every control tick)
+        T = self.duration
+        x = min(max(t / T, 0.0), 1.0)
+        s = x * x * x * (10.0 + x * (-15.0 + 6.0 * x))
+        sd = x * x * (30.0 + x * (-60.0 + 30.0 * x)) / T
+        sdd = x * (60.0 + x * (-180.0 + 120.0 * x)) / (T * T)
+        return self.R0 @ so3_exp(s * self.axis_angle), sd * self._w, sdd * self._w
 
 
 class SE3Segment:

@@ -107,7 +107,7 @@ class MujocoPinocchioBridge:
         tau = np.asarray(tau, dtype=float)
         if tau.shape != (self.na,):
             raise ValueError(f"tau must have shape ({self.na},), got {tau.shape}")
-        if not np.all(np.isfinite(tau)):
+        if not np.isfinite(tau).all():
             raise ValueError("tau has non-finite entries; nothing was written to ctrl")
         data.ctrl[self._actuator] = np.clip(tau, -self.tau_limit, self.tau_limit)
 

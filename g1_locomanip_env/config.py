@@ -122,14 +122,17 @@ class SceneRandomization:
 
 @dataclass(frozen=True, kw_only=True)
 class Perturbation:
-    """A harder variant of the task, applied on every reset on top of the episode's scene: a heavier object,
-    pushes on the pelvis while the object is held (each ``push_s`` long, every ``push_every_s``, horizontal, in a
-    direction drawn from the reset seed), and friction scaled (floor, tables, object)."""
+    """A harder variant of the task, applied on every reset on top of the episode's scene and not known to the
+    controllers: an object of ``object_mass_kg`` (their payload model keeps the scene's mass: the expert carries a
+    heavier box than it believes), pushes on the pelvis while the object is held (each ``push_s`` long, every
+    ``push_every_s``, horizontal, towards ``push_direction_deg`` (world yaw; None: drawn per push from the reset
+    seed)), and friction scaled (floor, tables, object)."""
 
     object_mass_kg: float | None = None
     push_n: float = 0.0
     push_s: float = 0.2
     push_every_s: float = 2.0
+    push_direction_deg: float | None = None
     friction_scale: float = 1.0
 
     def __post_init__(self) -> None:
@@ -139,6 +142,8 @@ class Perturbation:
                         self.friction_scale)
         if not (math.isfinite(self.push_n) and self.push_n >= 0):
             raise ValueError(f"Perturbation.push_n must be finite and >= 0, got {self.push_n}")
+        if self.push_direction_deg is not None and not math.isfinite(self.push_direction_deg):
+            raise ValueError(f"Perturbation.push_direction_deg must be finite or None, got {self.push_direction_deg}")
 
     @property
     def active(self) -> bool:
@@ -158,22 +163,23 @@ class Perturbation:
 
 @dataclass(frozen=True, kw_only=True)
 class RewardConfig:
-    """Weights of the reward terms (per env step). Stage terms (each in [0, 1] before its weight): ``approach``
+    """Weights of the reward terms. Stage progress (each in [0, 1]; a stage passed counts in full): ``approach``
     (hand to the grasp pose: 1 - tanh(d / approach_scale_m)), ``grasp`` (object held), ``lift`` (held object's
     height over where it lay, per ``lift_m``), ``carry`` (held and lifted object to the target: 1 - tanh(d /
-    carry_scale_m)), ``place`` (resting on the target surface within ``place_tolerance_m``, released). A stage
-    that has been passed pays its full value. Then ``success`` (once), ``fall`` and ``drop`` (once, negative) and
-    ``effort`` (-weight * mean((tau / tau_max)^2) over the step's ticks)."""
+    carry_scale_m)), ``place`` (resting on the target surface within ``place_tolerance_m``, released). Each stage
+    term of a step is its weight times the change of its progress. Then ``success`` (once), ``fall`` and ``drop``
+    (once, negative) and ``effort`` (-weight * mean((tau / tau_max)^2) over the step's ticks). A whole expert
+    episode earns the five stage weights (10) + success (10) - effort (~0.4)."""
 
-    approach: float = 0.1
-    grasp: float = 0.1
-    lift: float = 0.2
-    carry: float = 0.2
-    place: float = 0.4
-    success: float = 100.0
-    fall: float = 100.0
-    drop: float = 100.0
-    effort: float = 0.1
+    approach: float = 1.0
+    grasp: float = 1.0
+    lift: float = 2.0
+    carry: float = 2.0
+    place: float = 4.0
+    success: float = 10.0
+    fall: float = 10.0
+    drop: float = 10.0
+    effort: float = 0.01
     approach_scale_m: float = 0.2
     carry_scale_m: float = 0.3
     lift_m: float = 0.08

@@ -51,16 +51,21 @@ the same state machine observing the measured state once per step (in torque mod
 the robot stands still).
 
 ## Rewards
-Dense stage terms ``approach``, ``grasp``, ``lift``, ``carry``, ``place``, plus ``success``, minus ``fall``,
-``drop`` and ``effort`` (:class:`RewardConfig`); each is in ``info["reward_<term>"]`` and the reward is their sum.
+Dense stage terms ``approach``, ``grasp``, ``lift``, ``carry``, ``place`` (each the step's change of that stage's
+weighted progress: potential-based shaping, so an episode's stage rewards add up to the progress it made and
+lingering gains nothing), plus ``success``, minus ``fall``, ``drop`` and ``effort`` (:class:`RewardConfig`); each
+is in ``info["reward_<term>"]`` and the reward is their sum.
 
 ## Episode end
-Terminated on a fall (pelvis below ``fall_height_m``), a drop (object not held, below ``drop_height_m``) or success
-(object resting on the place table within ``place_tolerance_m`` of the target, released, and the robot standing
-``retreat_distance_m`` away from it); truncated by ``TimeLimit`` (3000 steps: 60 s at 50 Hz).
+Terminated on a fall (pelvis below ``fall_height_m``, or the simulation became unstable: ``info["unstable"]``), a
+drop (object not held, below ``drop_height_m``), success (object resting on the place table within
+``place_tolerance_m`` of the target, released, and the robot standing ``retreat_distance_m`` away from it), and in
+residual mode when the expert's state machine has FAILED (a phase timed out: ``info["expert_failed"]``; nothing
+would move the task on); truncated by ``TimeLimit`` (3000 steps: 60 s at 50 Hz).
 
 ## Info (plain Python / numpy values)
-``time_s``, ``phase`` (name), ``phase_index``, ``success``, ``fallen``, ``dropped``, ``grasp_active``,
+``time_s``, ``phase`` (name), ``phase_index``, ``success``, ``fallen``, ``dropped``, ``unstable``,
+``expert_failed``, ``grasp_active``,
 ``placement_error_m``, ``qp_status`` (last tick's solver status, "none" in torque mode), ``qp_iterations`` (summed
 over the step's ticks), ``qp_failures`` (this step), ``qp_failures_total`` (episode), ``qp_fallback`` (last failed
 tick's fallback, or "none"), ``expert_action`` (the scripted expert's command as a task-mode action, float32
@@ -209,6 +214,7 @@ class G1LocoManipEnv(gym.Env):
             )
 
         self._build(self.perturbation.apply(self.nominal_scene))
+        self.believed_object_mass_kg = float(self.nominal_scene.object_mass_kg)
         if camera not in [self.model.camera(i).name for i in range(self.model.ncam)]:
             raise ValueError(
                 f"camera must be one of {[self.model.camera(i).name for i in range(self.model.ncam)]}, got {camera!r}"
@@ -273,9 +279,11 @@ class G1LocoManipEnv(gym.Env):
             scene = self.scene_config
         else:
             scene = self.nominal_scene
-        scene = self.perturbation.apply(scene)
         if mass is not None:
             scene = replace(scene, object_mass_kg=float(mass))
+        #: The object's mass as the controllers know it: the scene's, not a perturbation's (see Perturbation).
+        self.believed_object_mass_kg = float(scene.object_mass_kg)
+        scene = self.perturbation.apply(scene)
         if scene != self.scene_config:
             self._build(scene)
         self.robot.detach_payload()
@@ -289,6 +297,7 @@ class G1LocoManipEnv(gym.Env):
         from g1_locomanip_env.layers import StepRecord
 
         measured = self._measure()
+        self._episode["progress"] = self._progress(measured)
         info = self._info(measured, StepRecord(), dict.fromkeys(REWARD_TERMS, 0.0))
         return self._observe(measured), info
 
@@ -301,7 +310,8 @@ class G1LocoManipEnv(gym.Env):
         self._episode["failures"] += record.failures
         measured = self._measure()
         terms = self._reward_terms(measured, record)
-        terminated = measured["fallen"] or measured["dropped"] or measured["success"]
+        terminated = (measured["fallen"] or measured["dropped"] or measured["success"] or measured["unstable"]
+                      or measured["expert_failed"])
         info = self._info(measured, record, terms)
         return self._observe(measured), float(sum(terms.values())), bool(terminated), False, info
 
@@ -363,6 +373,11 @@ class G1LocoManipEnv(gym.Env):
         """The pelvis is below ``fall_height_m``."""
         return bool(self.data.xpos[self._pelvis, 2] < self.fall_height_m)
 
+    def unstable(self) -> bool:
+        """MuJoCo met a non-finite or huge acceleration in this episode (it then resets its state to the model's
+        defaults and warns): the episode is over."""
+        return int(self.data.warning[mujoco.mjtWarning.mjWARN_BADQACC].number) > 0
+
     # ------------------------------------------------------------------ step pipeline
     def _reset_sim(self) -> None:
         mujoco.mj_resetDataKeyframe(self.model, self.data, self._stand_key)
@@ -391,7 +406,9 @@ class G1LocoManipEnv(gym.Env):
         if self._next_push is None:
             self._next_push = t + p.push_every_s * self._push_rng.uniform(0.5, 1.0)
         if t >= self._next_push:
-            angle = self._push_rng.uniform(0.0, 2.0 * np.pi)
+            angle = self._push_rng.uniform(0.0, 2.0 * np.pi)  # drawn always: the same stream either way
+            if p.push_direction_deg is not None:
+                angle = math.radians(p.push_direction_deg)
             self._push_dir = np.array([np.cos(angle), np.sin(angle), 0.0])
             self._push_until, self._next_push = t + p.push_s, t + p.push_every_s
         if t < self._push_until:
@@ -411,8 +428,9 @@ class G1LocoManipEnv(gym.Env):
         target = np.array(self.scene_config.place_target_xy_m)
         placement_error = float(np.linalg.norm(obj[:2] - target))
         placed = bool(on_place and not held and placement_error <= rc.place_tolerance_m)
-        fallen = self.fallen()
-        dropped = bool(not held and obj[2] < self.drop_height_m)
+        unstable = self.unstable()
+        fallen = self.fallen() or unstable
+        dropped = bool(not held and obj[2] < self.drop_height_m) and not unstable
         lift = float(obj[2] - ep["object_z0"]) if held else 0.0
         lifted = held and lift >= self.fsm_config.lift_check_m
         if held:
@@ -427,10 +445,13 @@ class G1LocoManipEnv(gym.Env):
         return {
             "state": state, "object": obj, "held": held, "on_place": bool(on_place), "placed": placed,
             "placement_error": placement_error, "fallen": fallen, "dropped": dropped, "lift": lift,
-            "lifted": lifted, "success": success, "hand": hand, "stage": ep["stage"],
+            "lifted": lifted, "success": success, "hand": hand, "stage": ep["stage"], "unstable": unstable,
+            # residual mode: the expert gave up (its state machine FAILED: a timeout, a fall or a drop)
+            "expert_failed": self.action_mode == "residual" and self.layer.phase is Phase.FAILED,
         }
 
-    def _reward_terms(self, m: dict[str, Any], record) -> dict[str, float]:
+    def _progress(self, m: dict[str, Any]) -> dict[str, float]:
+        """The stages' progress, each in [0, 1] (a stage passed counts in full): the reward's potential."""
         rc, stage = self.reward_config, m["stage"]
         fsm = self.layer.fsm
         grasp_point = fsm.grasp_position() + (m["object"] - np.asarray(fsm.geometry.object_position))
@@ -438,8 +459,6 @@ class G1LocoManipEnv(gym.Env):
             approach = 1.0 - math.tanh(float(np.linalg.norm(m["hand"] - grasp_point)) / rc.approach_scale_m)
         else:
             approach = 1.0
-        grasp = 1.0 if (m["held"] or stage == 3) else 0.0
-        lift = 1.0 if stage == 3 else min(max(m["lift"] / rc.lift_m, 0.0), 1.0)
         if stage == 3:
             carry = 1.0
         elif m["lifted"]:
@@ -447,11 +466,22 @@ class G1LocoManipEnv(gym.Env):
         else:
             carry = 0.0
         return {
-            "approach": rc.approach * approach,
-            "grasp": rc.grasp * grasp,
-            "lift": rc.lift * lift,
-            "carry": rc.carry * carry,
-            "place": rc.place * (1.0 if m["placed"] and stage == 3 else 0.0),
+            "approach": approach,
+            "grasp": 1.0 if (m["held"] or stage == 3) else 0.0,
+            "lift": 1.0 if stage == 3 else min(max(m["lift"] / rc.lift_m, 0.0), 1.0),
+            "carry": carry,
+            "place": 1.0 if (m["placed"] and stage == 3) else 0.0,
+        }
+
+    def _reward_terms(self, m: dict[str, Any], record) -> dict[str, float]:
+        """Stage terms: the change of each stage's weighted progress over the step (potential-based shaping: their
+        sum over an episode is the progress made, so no policy gains by lingering), then success, fall, drop,
+        effort."""
+        rc = self.reward_config
+        progress = self._progress(m)
+        before, self._episode["progress"] = self._episode["progress"], progress
+        terms = {name: getattr(rc, name) * (progress[name] - before[name]) for name in progress}
+        return terms | {
             "success": rc.success if m["success"] else 0.0,
             "fall": -rc.fall if m["fallen"] else 0.0,
             "drop": -rc.drop if m["dropped"] else 0.0,
@@ -496,6 +526,8 @@ class G1LocoManipEnv(gym.Env):
             "success": m["success"],
             "fallen": m["fallen"],
             "dropped": m["dropped"],
+            "unstable": m["unstable"],
+            "expert_failed": m["expert_failed"],
             "grasp_active": m["held"],
             "placement_error_m": m["placement_error"],
             "qp_status": record.status,

@@ -72,12 +72,14 @@ def task_geometry(env: G1LocoManipEnv) -> TaskGeometry:
 def object_surface_force(env: G1LocoManipEnv, surface_geom: int) -> float:
     """Normal force (N) between the object and ``surface_geom`` this instant."""
     m, d, obj = env.model, env.data, env.handles.object_geom
+    if d.ncon == 0:
+        return 0.0
+    g = d.contact.geom  # (ncon, 2)
+    pair = ((g[:, 0] == obj) & (g[:, 1] == surface_geom)) | ((g[:, 0] == surface_geom) & (g[:, 1] == obj))
     force, total = np.zeros(6), 0.0
-    for i in range(d.ncon):
-        c = d.contact[i]
-        if {c.geom1, c.geom2} == {obj, surface_geom}:
-            mujoco.mj_contactForce(m, d, i, force)
-            total += max(force[0], 0.0)
+    for i in np.flatnonzero(pair):
+        mujoco.mj_contactForce(m, d, int(i), force)
+        total += max(force[0], 0.0)
     return total
 
 
@@ -106,7 +108,8 @@ def measure_fsm_inputs(env: G1LocoManipEnv, robot: G1WholeBodyModel, *, gait_don
     hand_fid = robot.frame_id(GRASP_HAND)
     hand = robot.placement(hand_fid)
     hand_speed = float(np.linalg.norm(robot.jacobian_lwa(hand_fid)[:3] @ robot.v))
-    on_surface = object_surface_force(env, env.handles.place_table_top) >= 0.2 * object_weight_n(env)
+    believed_weight = env.believed_object_mass_kg * float(np.linalg.norm(env.model.opt.gravity))
+    on_surface = object_surface_force(env, env.handles.place_table_top) >= 0.2 * believed_weight
     return FsmInputs(
         t=float(env.data.time),
         hand_position=hand.translation.copy(),
@@ -124,15 +127,18 @@ def measure_fsm_inputs(env: G1LocoManipEnv, robot: G1WholeBodyModel, *, gait_don
 
 
 def _object_inertia_in_hand(env: G1LocoManipEnv) -> tuple[float, NDArray[np.float64], NDArray[np.float64]]:
-    """Mass, CoM (hand frame) and rotational inertia about the CoM (hand axes) of the object, from MuJoCo."""
+    """Mass, CoM (hand frame) and rotational inertia about the CoM (hand axes) of the object, from MuJoCo; the mass
+    (and the inertia with it) as the controller believes it, ``env.believed_object_mass_kg`` (the scene's mass,
+    unless a :class:`Perturbation` made the object heavier without telling the controller)."""
     m, d, obj = env.model, env.data, env.handles.object_body
+    scale = env.believed_object_mass_kg / float(m.body_mass[obj])
     hand = m.body(GRASP_HAND).id
     R_hand = d.xmat[hand].reshape(3, 3)
     R_inertial = d.ximat[obj].reshape(3, 3)  # principal axes of the object's inertia, world
     offset = R_hand.T @ (d.xipos[obj] - d.xpos[hand])
     R = R_hand.T @ R_inertial
     inertia = R @ np.diag(m.body_inertia[obj]) @ R.T
-    return float(m.body_mass[obj]), offset, inertia
+    return float(m.body_mass[obj]) * scale, offset, inertia * scale
 
 
 def engage_grasp(env: G1LocoManipEnv, robot: G1WholeBodyModel) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -210,7 +216,7 @@ class LocoManipExpert:
         self.command: FsmCommand | None = None
         self.inputs: FsmInputs | None = None
         self.solution: WbcSolution | None = None
-        self.object_weight_n = object_weight_n(env)
+        self.object_weight_n = env.believed_object_mass_kg * float(np.linalg.norm(env.model.opt.gravity))
         self.walk_goal: Pose2D | None = None  # the goal the state machine gave the present (or last) walk
         self._goal_shift = np.zeros(3)  # (dx, dy, dyaw) of the walk goal asked by set_residual
 

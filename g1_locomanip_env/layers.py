@@ -261,6 +261,8 @@ class ResidualLayer:
             sol = ex.tick()
             mujoco.mj_step(env.model, env.data)
             rec.add(sol.tau / limit, sol)
+            if env.unstable():
+                break
         return rec
 
     @property
@@ -368,6 +370,8 @@ class TaskLayer:
             sol = self.loop.tick()
             mujoco.mj_step(env.model, env.data)
             rec.add(sol.tau / limit, sol)
+            if env.unstable():
+                return rec
         self.monitor.step(self.gait_done)
         return rec
 
@@ -413,7 +417,8 @@ class TorqueLayer:
         mujoco.mj_step(env.model, env.data, nstep=n)
         rec = StepRecord()
         rec.effort, rec.ticks = float(np.mean(a[:-1] ** 2)), n
-        self.monitor.step(gait_done=None)  # no gait in this mode: walks end when the robot stands still
+        if not env.unstable():
+            self.monitor.step(gait_done=None)  # no gait in this mode: walks end when the robot stands still
         return rec
 
     @property

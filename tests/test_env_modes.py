@@ -52,6 +52,7 @@ def test_default_mode_is_residual_at_50_hz():
 def _rollout(mode, actions, seed=3, **kwargs):
     env = G1LocoManipEnv(action_mode=mode, randomize_scene=True, **kwargs)
     obs, info = env.reset(seed=seed)
+    env.progress_at_reset = dict(env._episode["progress"])
     obs_list, rewards, infos = [obs], [], [info]
     for a in actions:
         obs, reward, terminated, truncated, info = env.step(a)
@@ -92,6 +93,11 @@ def test_reward_is_the_sum_of_its_terms_and_info_is_plain(mode):
         for key, value in info.items():
             assert isinstance(value, (bool, int, float, str, np.ndarray)), (key, type(value))
         assert info["expert_action"].shape == (len(TASK_ACTIONS),) and info["expert_action"].dtype == np.float32
+    # stage terms are changes of progress: they add up to the progress made (approach, from the start pose)
+    env_progress = env._episode["progress"]
+    total_approach = sum(i["reward_approach"] for i in infos[1:])
+    start = env.progress_at_reset["approach"]
+    assert total_approach == pytest.approx(env.reward_config.approach * (env_progress["approach"] - start), abs=1e-12)
     last = infos[-1]
     if mode == "torque":
         assert last["qp_status"] == "none" and last["qp_iterations"] == 0
@@ -268,4 +274,5 @@ def test_residual_mode_zero_action_succeeds_on_the_nominal_scene():
             break
     assert terminated and info["success"] and not info["fallen"] and not info["dropped"]
     assert info["placement_error_m"] < 0.05 and info["qp_failures_total"] == 0
-    assert ret > 100.0  # the success bonus and the stage terms
+    # every stage's progress (weights 1 + 1 + 2 + 2 + 4) + the success bonus 10, less a little effort
+    assert 19.0 < ret < 20.0, ret

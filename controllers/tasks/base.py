@@ -37,7 +37,7 @@ def _per_axis(name: str, value: ArrayLike, dim: int) -> NDArray[np.float64]:
     arr = np.full(dim, float(value)) if np.ndim(value) == 0 else np.array(value, dtype=float)
     if arr.shape != (dim,):
         raise ValueError(f"{name} must be a scalar or have shape ({dim},), got shape {np.shape(value)}")
-    if not np.all(np.isfinite(arr)) or np.any(arr < 0):
+    if not np.isfinite(arr).all() or (arr < 0).any():
         raise ValueError(f"{name} must be finite and >= 0, got {value}")
     return arr
 
@@ -77,7 +77,7 @@ class Task(abc.ABC):
         if value is None:
             return np.zeros(dim)
         arr = np.array(value, dtype=float)
-        if arr.shape != (dim,) or not np.all(np.isfinite(arr)):
+        if arr.shape != (dim,) or not np.isfinite(arr).all():
             raise ValueError(f"{self.name}: reference {what} must be finite with shape ({dim},), got {np.shape(value)}")
         return arr
 

@@ -46,7 +46,7 @@ class FrameTask(Task):
         """Pose in the world; velocity ``[p_dot; omega]`` and acceleration in world axes (6,)."""
         if not isinstance(pose, pin.SE3):
             raise ValueError(f"{self.name}: reference pose must be a pinocchio.SE3, got {type(pose).__name__}")
-        if not (np.all(np.isfinite(pose.translation)) and np.all(np.isfinite(pose.rotation))):
+        if not (np.isfinite(pose.translation).all() and np.isfinite(pose.rotation).all()):
             raise ValueError(f"{self.name}: reference pose must be finite")
         self.pose_ref = pin.SE3(pose)
         self._set_feedforward(velocity, acceleration)

@@ -37,7 +37,7 @@ class OrientationTask(Task):
         angular_acceleration: ArrayLike | None = None,
     ) -> None:
         R = np.array(rotation, dtype=float)
-        if R.shape != (3, 3) or not np.all(np.isfinite(R)) or np.abs(R.T @ R - _I3).max() > 1e-6:
+        if R.shape != (3, 3) or not np.isfinite(R).all() or np.abs(R.T @ R - _I3).max() > 1e-6:
             raise ValueError(f"{self.name}: reference must be a 3x3 rotation matrix")
         self.rotation_ref = R
         self._set_feedforward(angular_velocity, angular_acceleration)

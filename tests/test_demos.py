@@ -1,0 +1,219 @@
+"""scripts/collect_demos.py: scripted-expert episodes into a Minari dataset, in parallel workers, resumable after an
+interruption. Tiny collections (a few 15-step episodes) so the whole file stays fast."""
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import gymnasium as gym
+import minari
+import numpy as np
+import pytest
+
+from controllers.expert import Phase
+from g1_locomanip_env import ENV_ID
+
+ROOT = Path(__file__).resolve().parents[1]
+SCRIPT = ROOT / "scripts" / "collect_demos.py"
+# importable by name in this process and in the spawned workers (they get this sys.path)
+sys.path.insert(0, str(SCRIPT.parent))
+import collect_demos  # noqa: E402
+
+DATASET_ID = collect_demos.DEFAULT_DATASET_ID
+MAX_STEPS = 15
+SEED = 3
+REWARD_TERMS = ("approach", "grasp", "lift", "carry", "place", "success", "fall", "drop", "effort")
+TIMING = ("qp_solve_ms", "qp_solve_ms_max")  # wall-clock: differ between runs
+
+
+def _collect(out: Path, *extra: str, episodes: int = 2, workers: int = 1, max_steps: int = MAX_STEPS):
+    summary = out.parent / f"{out.name}.json"
+    summary.unlink(missing_ok=True)
+    rc = collect_demos.main([
+        "--episodes", str(episodes), "--workers", str(workers), "--seed", str(SEED), "--max-steps", str(max_steps),
+        "--out", str(out), "--json", str(summary), *extra,
+    ])
+    return rc, (json.loads(summary.read_text()) if summary.exists() else None)
+
+
+def _dataset(out: Path) -> minari.MinariDataset:
+    return minari.MinariDataset(out / DATASET_ID / "data")
+
+
+def _seeds(ds: minari.MinariDataset) -> list[int]:
+    return [m["seed"] for m in ds.storage.get_episode_metadata(range(ds.total_episodes))]
+
+
+def _assert_same_episodes(ds_a, ds_b, exact=True, skip=()):
+    """Same episodes; floats bitwise equal (exact) or to 1e-9."""
+    assert ds_a.total_episodes == ds_b.total_episodes and _seeds(ds_a) == _seeds(ds_b)
+
+    def same(x, y):
+        if exact or not np.issubdtype(x.dtype, np.floating):
+            np.testing.assert_array_equal(x, y)
+        else:
+            np.testing.assert_allclose(x, y, rtol=0, atol=1e-9)
+
+    for a, b in zip(ds_a.iterate_episodes(), ds_b.iterate_episodes(), strict=True):
+        for field in ("observations", "actions", "rewards", "terminations", "truncations"):
+            same(getattr(a, field), getattr(b, field))
+        assert a.infos.keys() == b.infos.keys()
+        for key in a.infos.keys() - set(skip):
+            same(a.infos[key], b.infos[key])
+
+
+@pytest.fixture(scope="module")
+def residual(tmp_path_factory):
+    """Seeds 3 and 4 in residual mode, cut at 15 steps, one worker."""
+    out = tmp_path_factory.mktemp("demos") / "residual"
+    rc, summary = _collect(out)
+    assert rc == 0
+    return out, summary
+
+
+def test_round_trip(residual, monkeypatch):
+    out, summary = residual
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(out))
+    ds = minari.load_dataset(DATASET_ID)
+    assert ds.total_episodes == 2 and ds.total_steps == 2 * MAX_STEPS and _seeds(ds) == [SEED, SEED + 1]
+    assert summary["episodes"] == 2 and summary["steps"] == 2 * MAX_STEPS and summary["collected_episodes"] == 2
+    assert summary["dataset_path"] == str(out / DATASET_ID) and summary["workers"] == 1
+    assert {"successes", "success_rate", "wall_s", "steps_per_s", "episodes_per_s"} <= set(summary)
+    assert not list((out / "episodes").glob("*.tmp")) and not list(out.glob(".build-*"))
+
+    spec = ds.env_spec
+    assert spec.id == ENV_ID and spec.max_episode_steps == MAX_STEPS
+    assert spec.kwargs["action_mode"] == "residual" and spec.kwargs["randomize_scene"] is True
+    env = gym.make(ENV_ID, action_mode="residual", randomize_scene=True)
+    assert ds.observation_space == env.observation_space and ds.action_space == env.action_space
+    first_obs, _ = env.reset(seed=SEED)
+
+    for i, ep in enumerate(ds.iterate_episodes()):
+        T = MAX_STEPS
+        assert ep.observations.shape == (T + 1, 88) and ep.observations.dtype == np.float32
+        assert ep.actions.shape == (T, 9) and ep.actions.dtype == np.float32
+        assert ep.rewards.shape == (T,) and ep.rewards.dtype == np.float64
+        assert ep.terminations.dtype == bool and ep.truncations.dtype == bool
+        np.testing.assert_array_equal(ep.actions, 0.0)  # residual mode: the expert is the zero action
+        assert not ep.terminations.any() and ep.truncations[-1] and not ep.truncations[:-1].any()  # cut at 15
+        if i == 0:
+            np.testing.assert_array_equal(ep.observations[0], first_obs)  # episode 0 is reset(seed=SEED)
+
+        infos = ep.infos
+        assert all(len(v) == T + 1 for v in infos.values())  # reset's info, then one per step
+        terms = sum(infos[f"reward_{t}"][1:] for t in REWARD_TERMS)
+        np.testing.assert_allclose(ep.rewards, terms, rtol=0, atol=1e-12)
+        assert infos["expert_action"].shape == (T + 1, 7) and infos["expert_action"].dtype == np.float32
+        assert infos["qp_solve_ms"].dtype == np.float64 and (infos["qp_solve_ms"][1:] > 0).all()
+        assert (infos["qp_solve_ms_max"] >= infos["qp_solve_ms"]).all()
+        assert {"qp_status", "qp_failures", "qp_failures_total", "qp_fallback"} <= infos.keys()
+        phases = infos["phase"].astype(str)  # HDF5 strings come back as bytes
+        assert [Phase(k).name for k in infos["phase_index"]] == phases.tolist()
+        assert "none" not in infos["qp_status"][1:].astype(str)  # a QP ran in every step
+        np.testing.assert_allclose(infos["time_s"], 0.02 * np.arange(T + 1), atol=1e-9)
+    meta = list(ds.storage.get_episode_metadata([0, 1]))
+    assert [bool(m["success"]) for m in meta] == [False, False] and meta[0]["final_phase"] == phases[-1]
+
+
+def test_two_workers_collect_the_same_episodes(residual, tmp_path):
+    """Two processes, each with a fresh env, give the episodes of one process that reuses its env."""
+    rc, summary = _collect(tmp_path / "two", workers=2)
+    assert rc == 0 and summary["workers"] == 2
+    _assert_same_episodes(_dataset(residual[0]), _dataset(tmp_path / "two"), exact=False, skip=TIMING)
+
+
+def test_task_mode_actions_are_the_experts_commands(tmp_path):
+    rc, _ = _collect(tmp_path / "task", "--action-mode", "task", "--nominal", episodes=1)
+    assert rc == 0
+    ds = _dataset(tmp_path / "task")
+    assert ds.env_spec.kwargs["action_mode"] == "task" and ds.env_spec.kwargs["randomize_scene"] is False
+    ep = ds[0]
+    assert ep.actions.shape == (MAX_STEPS, 7) and ep.actions.dtype == np.float32
+    # the action of step t is the expert's command at the state of info t (reset's info for t = 0)
+    np.testing.assert_array_equal(ep.actions, ep.infos["expert_action"][:-1])
+
+
+def test_rerun_resumes_and_ignores_leftover_temporaries(residual, tmp_path, capsys):
+    out = tmp_path / "resume"
+    shutil.copytree(residual[0], out)
+    staged = out / "episodes"
+    first = (staged / f"seed_{SEED:06d}.npz").read_bytes()
+
+    # the same command again: nothing to collect, the same dataset
+    rc, summary = _collect(out)
+    assert rc == 0 and summary["collected_episodes"] == 0 and summary["resumed_episodes"] == 2
+    _assert_same_episodes(_dataset(residual[0]), _dataset(out))
+
+    # as after an interruption: one episode missing, half-written temporaries (one of the finished seed)
+    (staged / f"seed_{SEED + 1:06d}.npz").unlink()
+    (staged / f"seed_{SEED + 1:06d}.npz.4242.tmp").write_bytes(b"PK\x03\x04 partial")
+    (staged / f"seed_{SEED:06d}.npz.4243.tmp").write_bytes(b"")
+    (out / ".build-4244" / "g1").mkdir(parents=True)
+    rc, summary = _collect(out)
+    assert rc == 0 and summary["collected_episodes"] == 1 and summary["resumed_episodes"] == 1
+    assert summary["episodes_detail"][1]["seed"] == SEED + 1
+    assert (staged / f"seed_{SEED:06d}.npz").read_bytes() == first
+    assert sorted(p.name for p in staged.iterdir()) == [f"seed_{SEED:06d}.npz", f"seed_{SEED + 1:06d}.npz"]
+    assert not list(out.glob(".build-*"))
+    _assert_same_episodes(_dataset(residual[0]), _dataset(out), exact=False, skip=TIMING)
+
+    # another configuration in the same directory is refused, naming the difference
+    capsys.readouterr()
+    rc, summary = _collect(out, "--action-mode", "task")
+    assert rc == 2 and summary is None
+    assert "collected with" in capsys.readouterr().err
+    _assert_same_episodes(_dataset(residual[0]), _dataset(out), exact=False, skip=TIMING)
+
+
+def test_ctrl_c_keeps_finished_episodes_and_a_rerun_completes(tmp_path):
+    out = tmp_path / "interrupted"
+    args = ["--episodes", "3", "--workers", "1", "--seed", str(SEED), "--max-steps", "100", "--out", str(out)]
+    proc = subprocess.Popen([sys.executable, str(SCRIPT), *args], start_new_session=True,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 120
+        while not list((out / "episodes").glob("*.npz")) and proc.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.05)
+        os.killpg(proc.pid, signal.SIGINT)  # Ctrl-C: the whole process group, workers included
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 130, err
+    assert "interrupted" in err and "Traceback" not in err
+    staged = sorted((out / "episodes").iterdir())
+    assert 1 <= len(staged) <= 2 and all(p.suffix == ".npz" for p in staged)  # no *.tmp
+    for path in staged:
+        arrays, infos, _ = collect_demos.read_episode(path)
+        assert arrays["actions"].shape == (100, 9) and infos["phase"].shape == (101,)
+    assert not (out / DATASET_ID).exists()
+
+    rc, summary = _collect(out, episodes=3, max_steps=100)
+    assert rc == 0 and summary["resumed_episodes"] == len(staged) and summary["collected_episodes"] == 3 - len(staged)
+    assert _dataset(out).total_episodes == 3 and _seeds(_dataset(out)) == [SEED, SEED + 1, SEED + 2]
+
+
+@pytest.mark.parametrize(
+    "bad, message",
+    [
+        (["--episodes", "0"], "--episodes must be a positive integer"),
+        (["--workers", "0"], "--workers must be a positive integer"),
+        (["--workers", "two"], "--workers must be a positive integer"),
+        (["--max-steps", "-5"], "--max-steps must be a positive integer"),
+        (["--seed", "-1"], "--seed must be a non-negative integer"),
+        (["--action-mode", "joystick"], "--action-mode: invalid choice"),
+        (["--dataset-id", "demos"], "--dataset-id must look like [namespace/]name-vN"),
+    ],
+)
+def test_bad_input_is_a_clear_error(tmp_path, capsys, bad, message):
+    with pytest.raises(SystemExit) as exc:
+        collect_demos.main(["--episodes", "1", "--out", str(tmp_path / "out"), *bad])
+    assert exc.value.code == 2
+    assert message in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()

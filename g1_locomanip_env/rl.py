@@ -2,8 +2,8 @@
 a picklable env factory.
 
 * :func:`add_perturbation_args` / :func:`perturbation_from_args`: ``--object-mass KG``, ``--push-newtons N``,
-  ``--push-every S``, ``--push-seconds S``, ``--friction-scale K`` -> :class:`~g1_locomanip_env.Perturbation`
-  (bad values are argparse errors naming the flag).
+  ``--push-every S``, ``--push-seconds S``, ``--push-direction DEG``, ``--friction-scale K`` ->
+  :class:`~g1_locomanip_env.Perturbation` (bad values are argparse errors naming the flag).
 * :func:`make_env`: an :class:`EnvFactory` (a picklable callable, for ``SubprocVecEnv`` / ``AsyncVectorEnv`` /
   process pools) that builds ``G1LocoManip-v0`` with scene randomisation, wrapped in :class:`SceneSeeds` (which
   scene each episode gets), :class:`SuccessInfo` (``info["is_success"]``, what stable-baselines3's loggers and
@@ -37,6 +37,7 @@ __all__ = [
     "SuccessInfo",
     "add_perturbation_args",
     "make_env",
+    "perturbation_dict",
     "perturbation_from_args",
 ]
 
@@ -65,6 +66,16 @@ def _non_negative(text: str) -> float:
     return _number(text, positive=False)
 
 
+def _finite(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"must be a finite number, got {text!r}")
+    return value
+
+
 def add_perturbation_args(parser: argparse.ArgumentParser) -> None:
     """The :class:`Perturbation` flags (defaults: no perturbation)."""
     group = parser.add_argument_group("perturbation (applied on every reset, on top of the episode's scene)")
@@ -77,19 +88,24 @@ def add_perturbation_args(parser: argparse.ArgumentParser) -> None:
                        help=f"seconds between pushes (default {_DEFAULT.push_every_s:g})")
     group.add_argument("--push-seconds", type=_positive, default=_DEFAULT.push_s, metavar="S",
                        help=f"duration of each push (default {_DEFAULT.push_s:g})")
+    group.add_argument("--push-direction", type=_finite, default=None, metavar="DEG",
+                       help="push direction, world yaw in degrees (default: drawn per push from the reset seed)")
     group.add_argument("--friction-scale", type=_positive, default=_DEFAULT.friction_scale, metavar="K",
                        help="scale floor, table and object friction (default 1)")
 
 
 def perturbation_from_args(args: argparse.Namespace) -> Perturbation:
     """The :class:`Perturbation` of the flags added by :func:`add_perturbation_args`."""
-    return Perturbation(
+    kwargs: dict[str, Any] = dict(
         object_mass_kg=args.object_mass,
         push_n=float(args.push_newtons),
         push_s=float(args.push_seconds),
         push_every_s=float(args.push_every),
         friction_scale=float(args.friction_scale),
     )
+    if getattr(args, "push_direction", None) is not None:
+        kwargs["push_direction_deg"] = float(args.push_direction)
+    return Perturbation(**kwargs)
 
 
 def perturbation_dict(p: Perturbation) -> dict[str, Any]:

@@ -35,13 +35,17 @@ Contents of an episode of T steps (``ep = ds[i]``, episodes in seed order):
 * Episode metadata (``next(ds.storage.get_episode_metadata([i]))``): ``seed``, ``success``, ``final_phase``,
   ``terminated``.
 
+A staged episode (``numpy.load``, no pickle) holds the same arrays (infos as ``infos/<key>``, strings as numpy
+unicode) and ``meta``, a JSON string: seed, how the env was made, success, final phase, steps, return, wall time.
+
 Interruption: every finished episode is written to the staging area atomically (a ``*.tmp`` file, then
-``os.replace``), so Ctrl-C keeps all finished episodes (the ones in progress are lost) and leaves no partial file
-(leftover ``*.tmp`` files are removed); rerunning the same command collects only the missing seeds, then builds the
-dataset. The dataset is built in a hidden directory in DIR and moved into place, replacing an older one. The
+``os.replace``), so Ctrl-C keeps all finished episodes (the ones in progress are lost), leaves no partial file
+(leftover ``*.tmp`` files are removed at start and end) and builds no dataset (an older one stays as it was);
+rerunning the same command collects only the missing seeds, then builds the dataset. The dataset is built in a
+hidden directory in DIR and moved into place, replacing an older one. One run at a time per DIR (a lock file). The
 staged episodes record how they were collected: a rerun in the same DIR with another --action-mode, --nominal or
---max-steps stops with an error. Staged episodes of seeds outside S..S+N-1 stay in the staging area but are not
-in the dataset.
+--max-steps stops with an error. Staged episodes of seeds outside S..S+N-1 stay in the staging area but are not in
+the dataset.
 
 Exit code 0 when the dataset was written (whether or not the expert succeeded), 130 on Ctrl-C, non-zero on an
 error.
@@ -602,7 +606,8 @@ def main(argv: list[str] | None = None) -> int:
     rate = f", {summary['steps_per_s']:.0f} steps/s" if collected else ""
     print(f"\n{len(seeds)} episodes ({len(collected)} collected now, {resumed} resumed), {steps} steps, "
           f"success {successes}/{len(seeds)} = {100 * successes / len(seeds):.0f}%, wall {wall:.1f} s "
-          f"(collect {collect_wall:.1f} s with {workers} workers{rate}; build {build_wall:.1f} s)")
+          f"(collect {collect_wall:.1f} s, {workers} worker{'s' if workers != 1 else ''}{rate}; "
+          f"build {build_wall:.1f} s)")
     if others:
         print(f"note: {len(others)} other staged episodes in {staging} are not in this dataset")
     print(f"dataset {args.dataset_id}: {path}\nload it with:\n"

@@ -32,6 +32,7 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")  # before numpy / torch: one core 
 import argparse  # noqa: E402
 import json  # noqa: E402
 import math  # noqa: E402
+import multiprocessing  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
@@ -155,6 +156,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--n-envs", type=int, default=2, help="parallel envs, SubprocVecEnv if > 1 (default 2)")
     parser.add_argument("--seed", type=int, default=0, help="seeds torch, the policy's noise and the scene streams")
     parser.add_argument("--out", type=Path, default=None, help="output directory (default out/residual_ALGO)")
+    methods = multiprocessing.get_all_start_methods()
+    parser.add_argument("--start-method", choices=methods, default="fork" if "fork" in methods else methods[0],
+                        help="SubprocVecEnv start method (default fork where available: starts in ~1 s; forkserver "
+                             "re-imports torch in every env process)")
     hp = parser.add_argument_group("hyperparameters")
     hp.add_argument("--n-steps", type=int, default=2048,
                     help="PPO: steps per env per rollout (default 2048: with 2 envs about two episodes)")
@@ -165,6 +170,8 @@ def main(argv: list[str] | None = None) -> int:
     hp.add_argument("--log-std-init", type=float, default=-3.0, help="initial log std of the actions (default -3)")
     hp.add_argument("--zero-action-head", action="store_true",
                     help="zero the action mean layer: the initial deterministic policy is the expert exactly")
+    hp.add_argument("--target-kl", type=float, default=0.02,
+                    help="PPO: stop a rollout's epochs past this KL (default 0.02; 0: no limit)")
     hp.add_argument("--ent-coef", default=None, help="entropy coefficient (default PPO 0, SAC auto_0.01)")
     hp.add_argument("--net-arch", type=int, nargs="+", default=[64, 64], help="hidden layers (default 64 64)")
     hp.add_argument("--buffer-size", type=int, default=200_000, help="SAC: replay buffer (default 2e5)")
@@ -202,6 +209,8 @@ def main(argv: list[str] | None = None) -> int:
     if batch_size < 2 or (algo == "ppo" and rollout % batch_size):
         parser.error(f"--batch-size must be >= 2{f' and divide n-steps * n-envs = {rollout}' if algo == 'ppo' else ''}"
                      f", got {batch_size}")
+    if not (math.isfinite(args.target_kl) and args.target_kl >= 0):
+        parser.error(f"--target-kl must be >= 0, got {args.target_kl}")
     if not math.isfinite(args.log_std_init):
         parser.error(f"--log-std-init must be finite, got {args.log_std_init}")
     try:
@@ -220,7 +229,10 @@ def main(argv: list[str] | None = None) -> int:
     torch.set_num_threads(1)
     WallClockLimit, SeededEvalCallback = _callbacks()
     factory = make_env("residual", perturbation, seed=args.seed, seeds="random")
-    venv = SubprocVecEnv([factory] * args.n_envs) if args.n_envs > 1 else DummyVecEnv([factory])
+    if args.n_envs > 1:
+        venv = SubprocVecEnv([factory] * args.n_envs, start_method=args.start_method)
+    else:
+        venv = DummyVecEnv([factory])
     venv = VecNormalize(venv, norm_obs=True, norm_reward=True, clip_obs=10.0, gamma=args.gamma)
     eval_env = None
     if args.eval_episodes > 0:
@@ -233,7 +245,7 @@ def main(argv: list[str] | None = None) -> int:
     if algo == "ppo":
         hyper = dict(n_steps=args.n_steps, batch_size=batch_size, n_epochs=args.n_epochs, learning_rate=learning_rate,
                      gamma=args.gamma, gae_lambda=0.95, clip_range=0.2, ent_coef=ent_coef, vf_coef=0.5,
-                     max_grad_norm=0.5,
+                     max_grad_norm=0.5, target_kl=args.target_kl if args.target_kl > 0 else None,
                      policy_kwargs=dict(net_arch=dict(pi=net, vf=net), log_std_init=args.log_std_init,
                                         ortho_init=True, activation_fn=torch.nn.Tanh))
         model = PPO("MlpPolicy", venv, seed=args.seed, device="cpu", verbose=args.verbose, **hyper)

@@ -12,7 +12,6 @@ machine that uses them stays free of the rigid-body library.
 from __future__ import annotations
 
 import math
-
 from dataclasses import dataclass
 
 import numpy as np

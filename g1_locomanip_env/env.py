@@ -261,7 +261,8 @@ class G1LocoManipEnv(gym.Env):
     # ------------------------------------------------------------------ gym API
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         """Back to the ``stand`` keyframe. With ``randomize_scene``, a ``seed`` also draws the episode's scene
-        (:class:`SceneRandomization`; seed 0: the nominal scene) and the model is rebuilt if it changed.
+        (:class:`SceneRandomization`; seed 0: the nominal scene); without one, the scene comes from the env's
+        generator (seeded by the last seeded reset). The model is rebuilt if the scene changed.
         ``options={"object_mass_kg": m}`` overrides the object's mass."""
         options = options or {}
         unknown = set(options) - {"object_mass_kg"}
@@ -273,10 +274,10 @@ class G1LocoManipEnv(gym.Env):
         ):
             raise ValueError(f"options['object_mass_kg'] must be a finite number > 0, got {mass!r}")
         super().reset(seed=seed)
-        if self.randomize_scene and seed is not None:
-            scene = self.randomization.sample(self.nominal_scene, seed)
-        elif self.randomize_scene:
-            scene = self.scene_config
+        if self.randomize_scene:
+            # an unseeded reset (a vector env's auto-reset) draws the next scene from the env's own generator
+            scene_seed = seed if seed is not None else int(self.np_random.integers(1, 2**31))
+            scene = self.randomization.sample(self.nominal_scene, scene_seed)
         else:
             scene = self.nominal_scene
         if mass is not None:

@@ -94,18 +94,40 @@ def add_perturbation_args(parser: argparse.ArgumentParser) -> None:
                        help="scale floor, table and object friction (default 1)")
 
 
+def add_residual_args(parser: argparse.ArgumentParser) -> None:
+    """Flags of the residual action's scales (:class:`ResidualScales`: what an action of 1 means; 0 switches a
+    part of the residual off). A trained policy is evaluated with the scales it was trained with."""
+    from g1_locomanip_env.layers import ResidualScales
+
+    d = ResidualScales()
+    group = parser.add_argument_group("residual action scales (residual mode)")
+    group.add_argument("--residual-hand-m", type=_non_negative, default=d.hand_m, metavar="M",
+                       help=f"hand target shift per unit action (default {d.hand_m})")
+    group.add_argument("--residual-com-m", type=_non_negative, default=d.com_m, metavar="M",
+                       help=f"CoM target shift per unit action (default {d.com_m})")
+    group.add_argument("--residual-walk-mps", type=_non_negative, default=d.walk_mps, metavar="MPS",
+                       help=f"walking goal speed per unit action (default {d.walk_mps})")
+    group.add_argument("--residual-turn-rps", type=_non_negative, default=d.turn_rps, metavar="RPS",
+                       help=f"walking goal turn rate per unit action (default {d.turn_rps})")
+
+
+def residual_scales_from_args(args: argparse.Namespace):
+    from g1_locomanip_env.layers import ResidualScales
+
+    return ResidualScales(hand_m=args.residual_hand_m, com_m=args.residual_com_m, walk_mps=args.residual_walk_mps,
+                          turn_rps=args.residual_turn_rps)
+
+
 def perturbation_from_args(args: argparse.Namespace) -> Perturbation:
     """The :class:`Perturbation` of the flags added by :func:`add_perturbation_args`."""
-    kwargs: dict[str, Any] = dict(
+    return Perturbation(
         object_mass_kg=args.object_mass,
         push_n=float(args.push_newtons),
         push_s=float(args.push_seconds),
         push_every_s=float(args.push_every),
+        push_direction_deg=args.push_direction,
         friction_scale=float(args.friction_scale),
     )
-    if getattr(args, "push_direction", None) is not None:
-        kwargs["push_direction_deg"] = float(args.push_direction)
-    return Perturbation(**kwargs)
 
 
 def perturbation_dict(p: Perturbation) -> dict[str, Any]:

@@ -12,9 +12,10 @@ actions). A model's observation normalisation is the ``VecNormalize`` statistics
 (``vecnormalize.pkl``, or ``<prefix>_vecnormalize_N_steps.pkl`` for a checkpoint), applied as in training.
 
 Episode i of every policy uses reset seed S + i with scene randomisation (seed 0 is the nominal scene; training
-draws its scenes from seeds >= 1e6), so all policies meet the same scenes. Episodes end on success, a fall, a
-drop or the 3000-step time limit (60 s); ``--max-steps N`` truncates them after N steps instead (for quick
-checks: a truncated episode is not a success). Episodes run in parallel worker processes, one core each;
+draws its scenes from seeds >= 1e6), so all policies meet the same scenes. Episodes end as the env ends them
+(success, a fall, a drop, in residual mode the expert's state machine giving up) or at the 3000-step time limit
+(60 s); ``--max-steps N`` truncates them after N steps instead (for quick checks: a truncated episode is not a
+success). Episodes run in parallel worker processes, one core each;
 results depend only on the arguments.
 """
 
@@ -25,6 +26,7 @@ import os
 os.environ.setdefault("OMP_NUM_THREADS", "1")  # before numpy / torch: one core per process
 
 import argparse  # noqa: E402
+import dataclasses  # noqa: E402
 import json  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
@@ -35,7 +37,14 @@ from typing import Any  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from g1_locomanip_env.rl import add_perturbation_args, make_env, perturbation_dict, perturbation_from_args  # noqa: E402
+from g1_locomanip_env.rl import (  # noqa: E402
+    add_perturbation_args,
+    add_residual_args,
+    make_env,
+    perturbation_dict,
+    perturbation_from_args,
+    residual_scales_from_args,
+)
 from g1_locomanip_env.stats import wilson_interval  # noqa: E402
 
 BUILTIN_POLICIES = ("expert", "zero", "random")
@@ -132,11 +141,16 @@ def _init_worker() -> None:
 def _episode(spec: dict[str, Any], seed: int, config: dict[str, Any]) -> dict[str, Any]:
     """One episode of ``spec`` (``{"kind": builtin name or "model", ...}``) from reset seed ``seed``."""
     from g1_locomanip_env import Perturbation, ScriptedExpert
+    from g1_locomanip_env.layers import ResidualScales
 
-    env_key = ("env", config["action_mode"], repr(config["perturbation"]), config["max_steps"])
+    env_key = ("env", config["action_mode"], repr(config["perturbation"]), config["max_steps"],
+               repr(config["residual_scales"]))
     if env_key not in _WORKER:
+        extra = {}
+        if config["action_mode"] == "residual":
+            extra["residual_scales"] = ResidualScales(**config["residual_scales"])
         factory = make_env(config["action_mode"], Perturbation(**config["perturbation"]), seeds="consecutive",
-                           max_episode_steps=config["max_steps"], monitor=False)
+                           max_episode_steps=config["max_steps"], monitor=False, **extra)
         _WORKER[env_key] = factory()
     env = _WORKER[env_key]
     kind = spec["kind"]
@@ -172,6 +186,8 @@ def _episode(spec: dict[str, Any], seed: int, config: dict[str, Any]) -> dict[st
         "fell": bool(info["fallen"]),
         "dropped": bool(info["dropped"]),
         "qp_failures": int(info["qp_failures_total"]),
+        "unstable": bool(info.get("unstable", False)),  # the simulation blew up (counted as a fall)
+        "expert_failed": bool(info.get("expert_failed", False)),  # residual mode: the expert's FSM gave up
         "truncated": bool(truncated and not terminated),
         "final_phase": str(info["phase"]),
         "placement_error_m": float(info["placement_error_m"]),
@@ -194,6 +210,8 @@ def summarize(label: str, spec: dict[str, Any], episodes: list[dict[str, Any]]) 
         "success_ci95": [lo, hi],
         "falls": sum(e["fell"] for e in episodes),
         "drops": sum(e["dropped"] for e in episodes),
+        "unstable": sum(e["unstable"] for e in episodes),
+        "expert_failed": sum(e["expert_failed"] for e in episodes),
         "truncations": sum(e["truncated"] for e in episodes),
         "mean_return": float(np.mean([e["return"] for e in episodes])),
         "mean_episode_length": float(np.mean([e["length"] for e in episodes])),
@@ -233,6 +251,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--workers", type=int, default=2, help="parallel processes, one core each (default 2)")
     parser.add_argument("--json", type=Path, default=None, help="write the results here")
     add_perturbation_args(parser)
+    add_residual_args(parser)
     args = parser.parse_args(argv)
     if args.episodes < 1:
         parser.error(f"--episodes must be >= 1, got {args.episodes}")
@@ -269,6 +288,7 @@ def main(argv: list[str] | None = None) -> int:
         del model
 
     config = {"action_mode": args.action_mode, "perturbation": perturbation_dict(perturbation),
+              "residual_scales": dataclasses.asdict(residual_scales_from_args(args)),
               "max_steps": args.max_steps}
     seeds = [args.seed + i for i in range(args.episodes)]
     tasks = [(label, seed) for label in labels for seed in seeds]
@@ -281,7 +301,8 @@ def main(argv: list[str] | None = None) -> int:
             label, seed = futures[fut]
             e = fut.result()
             results[label][seed] = e
-            status = "ok  " if e["success"] else ("fell" if e["fell"] else "drop" if e["dropped"] else "----")
+            status = next((name for key, name in (("success", "ok  "), ("fell", "fell"), ("dropped", "drop"),
+                                                  ("expert_failed", "FSM "), ("truncated", "cut ")) if e[key]), "----")
             print(f"[{i:3d}/{len(tasks)}] {label} seed {seed:4d} {status} return {e['return']:8.2f} "
                   f"steps {e['length']:4d} phase {e['final_phase']} QP failures {e['qp_failures']} "
                   f"({e['wall_time_s']:.1f} s)", flush=True)
@@ -300,6 +321,7 @@ def main(argv: list[str] | None = None) -> int:
             "seeds": seeds,
             "action_mode": args.action_mode,
             "perturbation": config["perturbation"],
+            "residual_scales": config["residual_scales"],
             "max_steps": args.max_steps,
             "workers": workers,
             "wall_time_s": wall,

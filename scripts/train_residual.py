@@ -8,12 +8,20 @@ PPO (default) or SAC (``--algo sac``); ``--n-envs`` environments in ``SubprocVec
 torch runs one thread); ``VecNormalize`` on observations and rewards. Every training episode draws its own scene
 (seeds >= 1e6, ``g1_locomanip_env.rl.SceneSeeds``); the perturbation flags make every scene harder.
 
-The residual starts at the expert: a zero action is the expert exactly, so the initial policy must act close to
-zero. PPO: the action head has stable-baselines3's orthogonal init with gain 0.01 (``--zero-action-head`` zeroes
-it: the initial deterministic policy is then the expert bit for bit) and the exploration noise starts small,
-``--log-std-init -3`` (std 0.05: on seed 1-3 scenes, white residual noise of std 0.08 still succeeds, 0.14 makes
-the robot fall). SAC: the same start (mean layer gain 0.01, log-std layer at ``--log-std-init``), target entropy
-that of the initial noise so entropy tuning does not widen it, no uniform-random warm-up (``learning_starts`` 0).
+The residual starts at the expert: a zero action is the expert exactly, and the expert tolerates very little
+residual, so the initial policy acts at zero. The action mean layer starts at zero (``--action-head zero``: the
+initial deterministic policy is the expert bit for bit, and its gradient is not zero, so it learns);
+stable-baselines3's orthogonal init with gain 0.01 (``--action-head ortho``) gives residuals up to ~0.03 that
+already make the robot fall on seeds 1 and 2. The exploration noise starts small, ``--log-std-init -4`` (std
+0.018): white residual noise of std 0.02 on all nine actions succeeds on seed 1, std 0.05 makes the robot fall on
+seeds 1 and 2 (its hand meets the box at the end of the walk to the table). The std is learned. PPO: 2048 steps
+per env and rollout (two envs: about two episodes), minibatches of 256, 10 epochs, ``--target-kl`` 0.02 (the KL
+counts the mean's shift in stds: 0.1 std on all nine actions is a KL of 0.045, with std 0.018 a residual of only
+0.002) and a learning rate of 3e-5 that stays under it (at 1e-4 the KL stop ends every update within its first
+epochs, which also stops the value function's training), gamma 0.99, GAE 0.95, nets (64, 64), no entropy bonus.
+SAC (not tuned):
+the same start (mean layer, log-std layer at ``--log-std-init``), target entropy that of the initial noise so
+entropy tuning does not widen it, and no uniform-random warm-up (``learning_starts`` 0).
 
 Output in ``--out``: ``model.zip``, ``vecnormalize.pkl`` (the observation statistics ``evaluate.py`` applies),
 ``checkpoints/`` (model and statistics every ``--checkpoint-freq`` steps), ``eval/evaluations.npz`` and
@@ -30,6 +38,7 @@ import os
 os.environ.setdefault("OMP_NUM_THREADS", "1")  # before numpy / torch: one core per process
 
 import argparse  # noqa: E402
+import dataclasses  # noqa: E402
 import json  # noqa: E402
 import math  # noqa: E402
 import multiprocessing  # noqa: E402
@@ -40,12 +49,19 @@ from typing import Any  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from g1_locomanip_env.rl import add_perturbation_args, make_env, perturbation_dict, perturbation_from_args  # noqa: E402
+from g1_locomanip_env.rl import (  # noqa: E402
+    add_perturbation_args,
+    add_residual_args,
+    make_env,
+    perturbation_dict,
+    perturbation_from_args,
+    residual_scales_from_args,
+)
 from g1_locomanip_env.stats import wilson_interval  # noqa: E402
 
 ALGOS = ("ppo", "sac")
 DEFAULTS = {  # per algorithm, where they differ
-    "ppo": {"batch_size": 256, "learning_rate": 1e-4, "ent_coef": "0.0"},
+    "ppo": {"batch_size": 256, "learning_rate": 3e-5, "ent_coef": "0.0"},
     "sac": {"batch_size": 256, "learning_rate": 3e-4, "ent_coef": "auto_0.01"},
 }
 
@@ -92,10 +108,11 @@ def _callbacks():
     return WallClockLimit, SeededEvalCallback
 
 
-def _init_action_head(model, algo: str, log_std_init: float, zero: bool) -> None:
+def _init_action_head(model, algo: str, log_std_init: float, head: str) -> None:
     """The initial residual near zero: see the module docstring."""
     import torch
 
+    zero = head == "zero"
     with torch.no_grad():
         if algo == "ppo":
             head = model.policy.action_net
@@ -165,11 +182,12 @@ def main(argv: list[str] | None = None) -> int:
                     help="PPO: steps per env per rollout (default 2048: with 2 envs about two episodes)")
     hp.add_argument("--batch-size", type=int, default=None, help="minibatch (default 256; PPO: divides n-steps*n-envs)")
     hp.add_argument("--n-epochs", type=int, default=10, help="PPO: epochs per rollout (default 10)")
-    hp.add_argument("--learning-rate", type=float, default=None, help="default PPO 1e-4, SAC 3e-4")
+    hp.add_argument("--learning-rate", type=float, default=None, help="default PPO 3e-5, SAC 3e-4")
     hp.add_argument("--gamma", type=float, default=0.99, help="discount (default 0.99; also VecNormalize's)")
-    hp.add_argument("--log-std-init", type=float, default=-3.0, help="initial log std of the actions (default -3)")
-    hp.add_argument("--zero-action-head", action="store_true",
-                    help="zero the action mean layer: the initial deterministic policy is the expert exactly")
+    hp.add_argument("--log-std-init", type=float, default=-4.0, help="initial log std of the actions (default -4)")
+    hp.add_argument("--action-head", choices=("zero", "ortho"), default="zero",
+                    help="initial action mean layer: zero (the initial deterministic policy is the expert exactly; "
+                         "default) or stable-baselines3's orthogonal init with gain 0.01")
     hp.add_argument("--target-kl", type=float, default=0.02,
                     help="PPO: stop a rollout's epochs past this KL (default 0.02; 0: no limit)")
     hp.add_argument("--ent-coef", default=None, help="entropy coefficient (default PPO 0, SAC auto_0.01)")
@@ -183,6 +201,7 @@ def main(argv: list[str] | None = None) -> int:
     ev.add_argument("--checkpoint-freq", type=int, default=50_000, help="checkpoint every N env steps (0: none)")
     ev.add_argument("--verbose", type=int, default=1, help="stable-baselines3 verbosity (default 1)")
     add_perturbation_args(parser)
+    add_residual_args(parser)
     args = parser.parse_args(argv)
 
     algo = args.algo
@@ -228,7 +247,8 @@ def main(argv: list[str] | None = None) -> int:
 
     torch.set_num_threads(1)
     WallClockLimit, SeededEvalCallback = _callbacks()
-    factory = make_env("residual", perturbation, seed=args.seed, seeds="random")
+    scales = residual_scales_from_args(args)
+    factory = make_env("residual", perturbation, seed=args.seed, seeds="random", residual_scales=scales)
     if args.n_envs > 1:
         venv = SubprocVecEnv([factory] * args.n_envs, start_method=args.start_method)
     else:
@@ -237,7 +257,7 @@ def main(argv: list[str] | None = None) -> int:
     eval_env = None
     if args.eval_episodes > 0:
         eval_factory = make_env("residual", perturbation, seed=args.eval_seed, seeds="consecutive",
-                                max_episode_steps=args.eval_max_steps)
+                                max_episode_steps=args.eval_max_steps, residual_scales=scales)
         eval_env = VecNormalize(DummyVecEnv([eval_factory]), training=False, norm_obs=True, norm_reward=False,
                                 clip_obs=10.0, gamma=args.gamma)
 
@@ -257,7 +277,7 @@ def main(argv: list[str] | None = None) -> int:
                      gamma=args.gamma, tau=0.005, train_freq=1, gradient_steps=1, learning_starts=0,
                      ent_coef=ent_coef, target_entropy=target_entropy, policy_kwargs=dict(net_arch=net))
         model = SAC("MlpPolicy", venv, seed=args.seed, device="cpu", verbose=args.verbose, **hyper)
-    _init_action_head(model, algo, args.log_std_init, args.zero_action_head)
+    _init_action_head(model, algo, args.log_std_init, args.action_head)
 
     callbacks = []
     if args.checkpoint_freq > 0:
@@ -310,8 +330,9 @@ def main(argv: list[str] | None = None) -> int:
         "wall_time_s": time.perf_counter() - t_start,
         "steps_per_s": model.num_timesteps / train_wall if train_wall > 0 else math.nan,
         "hyperparameters": {k: v for k, v in hyper.items() if k != "policy_kwargs"}
-        | {"net_arch": net, "log_std_init": args.log_std_init, "zero_action_head": args.zero_action_head},
+        | {"net_arch": net, "log_std_init": args.log_std_init, "action_head": args.action_head},
         "perturbation": perturbation_dict(perturbation),
+        "residual_scales": dataclasses.asdict(scales),
         "eval_seed": args.eval_seed,
         "evaluations": eval_cb.history if eval_cb is not None else [],
         "final_eval": final,

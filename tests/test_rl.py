@@ -49,7 +49,7 @@ def test_train_writes_model_statistics_checkpoints_and_summary(trained):
         "rl_model_vecnormalize_64_steps.pkl", "rl_model_vecnormalize_128_steps.pkl"}
     summary = json.loads((trained / "summary.json").read_text())
     assert summary["algo"] == "ppo" and summary["timesteps"] == 128 and summary["stopped_by"] == "total_timesteps"
-    assert summary["wall_time_s"] > 0 and summary["hyperparameters"]["log_std_init"] == -3.0
+    assert summary["wall_time_s"] > 0 and summary["hyperparameters"]["log_std_init"] == -4.0
     assert [e["timesteps"] for e in summary["evaluations"]] == [64, 128]
     final = summary["final_eval"]
     assert final["episodes"] == 1 and final["mean_episode_length"] == 20 and final["success_rate"] == 0.0
@@ -137,9 +137,9 @@ def test_perturbation_flags():
     add_perturbation_args(parser)
     assert perturbation_from_args(parser.parse_args([])) == Perturbation()
     args = parser.parse_args(["--object-mass", "1.5", "--push-newtons", "30", "--push-every", "3", "--push-seconds",
-                              "0.1", "--friction-scale", "0.5"])
+                              "0.1", "--push-direction", "90", "--friction-scale", "0.5"])
     assert perturbation_from_args(args) == Perturbation(object_mass_kg=1.5, push_n=30.0, push_every_s=3.0, push_s=0.1,
-                                                        friction_scale=0.5)
+                                                        push_direction_deg=90.0, friction_scale=0.5)
 
 
 def test_make_env_is_picklable_and_gives_every_episode_a_scene_seed():
@@ -163,3 +163,16 @@ def test_make_env_is_picklable_and_gives_every_episode_a_scene_seed():
     train.close()
     with pytest.raises(ValueError, match="seeds"):
         make_env(seeds="sequential")
+
+
+def test_sac_trains_and_evaluates(tmp_path):
+    out = tmp_path / "sac"
+    rc = train_residual.main(["--algo", "sac", "--total-timesteps", "40", "--n-envs", "1", "--batch-size", "16",
+                              "--eval-episodes", "0", "--checkpoint-freq", "0", "--verbose", "0", "--out", str(out)])
+    assert rc == 0 and evaluate.detect_algo(out / "model.zip") == "sac"
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["algo"] == "sac" and summary["timesteps"] == 40
+    assert summary["hyperparameters"]["learning_starts"] == 0  # no uniform-random warm-up around the expert
+    result = _evaluate(tmp_path, "--policy", str(out), "--episodes", "1", "--max-steps", "5", "--workers", "1")
+    block = result["policies"][str(out / "model.zip")]
+    assert block["algo"] == "sac" and block["mean_episode_length"] == 5

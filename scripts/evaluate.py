@@ -29,6 +29,7 @@ import argparse  # noqa: E402
 import dataclasses  # noqa: E402
 import json  # noqa: E402
 import sys  # noqa: E402
+import textwrap  # noqa: E402
 import time  # noqa: E402
 import zipfile  # noqa: E402
 from concurrent.futures import ProcessPoolExecutor, as_completed  # noqa: E402
@@ -223,6 +224,31 @@ def summarize(label: str, spec: dict[str, Any], episodes: list[dict[str, Any]]) 
     return block
 
 
+def plot_success(blocks: list[dict[str, Any]], path: Path, title: str) -> None:
+    """Success rate per policy with its 95% interval, as a bar chart."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rates = [100 * b["success_rate"] for b in blocks]
+    lo = [r - 100 * b["success_ci95"][0] for r, b in zip(rates, blocks, strict=True)]
+    hi = [100 * b["success_ci95"][1] - r for r, b in zip(rates, blocks, strict=True)]
+    fig, ax = plt.subplots(figsize=(1.6 + 1.4 * len(blocks), 3.6))
+    ax.bar(range(len(blocks)), rates, yerr=[lo, hi], capsize=6, color="tab:blue", alpha=0.8)
+    ax.set_xticks(range(len(blocks)), [Path(b["policy"]).parent.name if b["kind"] == "model" else b["policy"]
+                                       for b in blocks])
+    for i, b in enumerate(blocks):
+        ax.text(i, 2, f"{b['successes']}/{b['episodes']}", ha="center", color="white")
+    ax.set_ylim(0, 100)
+    ax.set_ylabel("success rate, % (95% Wilson interval)")
+    ax.set_title(textwrap.fill(title, 48), fontsize=9)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
 def format_table(blocks: list[dict[str, Any]]) -> str:
     width = max(len("policy"), *(len(b["policy"]) for b in blocks))
     header = (f"{'policy':<{width}}  {'success [95% CI]':<24} {'falls':>5} {'drops':>5} {'return':>9} {'length':>7} "
@@ -250,6 +276,7 @@ def main(argv: list[str] | None = None) -> int:
                         help="truncate episodes after N steps (default: the env's 3000-step time limit)")
     parser.add_argument("--workers", type=int, default=2, help="parallel processes, one core each (default 2)")
     parser.add_argument("--json", type=Path, default=None, help="write the results here")
+    parser.add_argument("--plot", type=Path, default=None, help="bar chart of the success rates (PNG)")
     add_perturbation_args(parser)
     add_residual_args(parser)
     args = parser.parse_args(argv)
@@ -329,6 +356,12 @@ def main(argv: list[str] | None = None) -> int:
         }
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(out, indent=2))
+    if args.plot is not None:
+        title = f"{args.episodes} episodes from seed {args.seed}, {args.action_mode} mode"
+        if perturbation.active:
+            title += ", " + ", ".join(f"{k}={v}" for k, v in config["perturbation"].items()
+                                      if v is not None and v != dataclasses.asdict(type(perturbation)())[k])
+        plot_success(blocks, args.plot, title)
     return 0
 
 

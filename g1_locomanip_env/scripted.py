@@ -7,8 +7,9 @@ action mode of ``G1LocoManip-v0``.
 * task mode: the state machine's command encoded as a task action (hand target, walking velocity, grasp), from
   the env's observing state machine at the present state;
 * torque mode: its own expert (state machine + gait + QP) ticked at the present state; the action is its torques
-  (normalised) and its weld. The torque is then held for the whole env step, so this is the expert only with
-  ``control_dt`` equal to the 2 ms physics step; at 50 Hz the held torques are a baseline, not the expert.
+  (normalised) and its weld. The torque is then held for the whole env step, so this is the expert's closed loop
+  only with ``control_dt`` equal to the 2 ms physics step; at 50 Hz it is a 50 Hz torque policy (it still
+  completed the nominal task in ``scripts/benchmark_env.py``).
 """
 
 from __future__ import annotations

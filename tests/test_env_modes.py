@@ -276,3 +276,19 @@ def test_residual_mode_zero_action_succeeds_on_the_nominal_scene():
     assert info["placement_error_m"] < 0.05 and info["qp_failures_total"] == 0
     # every stage's progress (weights 1 + 1 + 2 + 2 + 4) + the success bonus 10, less a little effort
     assert 19.0 < ret < 20.0, ret
+
+
+def test_unseeded_resets_draw_new_scenes_reproducibly():
+    """A vector env's auto-reset has no seed: the next scene comes from the env's generator."""
+
+    def scenes():
+        env = G1LocoManipEnv(action_mode="torque", randomize_scene=True)
+        env.reset(seed=5)
+        out = [env.scene_config]
+        for _ in range(2):
+            env.reset()
+            out.append(env.scene_config)
+        return out
+
+    a, b = scenes(), scenes()
+    assert a == b and a[0] != a[1] != a[2]

@@ -76,9 +76,28 @@ def _finite(text: str) -> float:
     return value
 
 
+#: ``--perturb`` presets: the perturbed tasks by name (field -> value of :class:`Perturbation`).
+PERTURB_PRESETS: dict[str, dict[str, float]] = {
+    "heavy": {"object_mass_kg": 1.2},  # the README's residual-RL task: the expert's lift times out in ~half
+    "push": {"push_n": 30.0},
+    "slippery": {"friction_scale": 0.5},
+}
+
+
+def _presets(text: str) -> list[str]:
+    names = [n.strip() for n in text.split(",") if n.strip()]
+    unknown = [n for n in names if n not in PERTURB_PRESETS]
+    if not names or unknown:
+        raise argparse.ArgumentTypeError(f"unknown perturbation {unknown or text!r}; valid: {list(PERTURB_PRESETS)}")
+    return names
+
+
 def add_perturbation_args(parser: argparse.ArgumentParser) -> None:
     """The :class:`Perturbation` flags (defaults: no perturbation)."""
     group = parser.add_argument_group("perturbation (applied on every reset, on top of the episode's scene)")
+    presets = ", ".join(f"{k} {v}" for k, v in PERTURB_PRESETS.items())
+    group.add_argument("--perturb", type=_presets, default=[], metavar="NAME[,NAME]",
+                       help=f"named perturbations, combined: {presets}; the flags below override them")
     group.add_argument("--object-mass", type=_positive, default=None, metavar="KG",
                        help="object mass in kg, replacing the scene's (default: the scene's, 0.5 kg nominal)")
     group.add_argument("--push-newtons", type=_non_negative, default=_DEFAULT.push_n, metavar="N",
@@ -119,15 +138,23 @@ def residual_scales_from_args(args: argparse.Namespace):
 
 
 def perturbation_from_args(args: argparse.Namespace) -> Perturbation:
-    """The :class:`Perturbation` of the flags added by :func:`add_perturbation_args`."""
-    return Perturbation(
-        object_mass_kg=args.object_mass,
-        push_n=float(args.push_newtons),
-        push_s=float(args.push_seconds),
-        push_every_s=float(args.push_every),
-        push_direction_deg=args.push_direction,
-        friction_scale=float(args.friction_scale),
-    )
+    """The :class:`Perturbation` of the flags added by :func:`add_perturbation_args` (presets of ``--perturb``
+    first, then every flag not left at its default)."""
+    values: dict[str, Any] = {}
+    for name in getattr(args, "perturb", []):
+        values.update(PERTURB_PRESETS[name])
+    flags = {
+        "object_mass_kg": args.object_mass,
+        "push_n": float(args.push_newtons),
+        "push_s": float(args.push_seconds),
+        "push_every_s": float(args.push_every),
+        "push_direction_deg": args.push_direction,
+        "friction_scale": float(args.friction_scale),
+    }
+    for field_name, value in flags.items():
+        if value != getattr(_DEFAULT, field_name):
+            values[field_name] = value
+    return Perturbation(**values)
 
 
 def perturbation_dict(p: Perturbation) -> dict[str, Any]:

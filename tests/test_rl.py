@@ -176,3 +176,17 @@ def test_sac_trains_and_evaluates(tmp_path):
     result = _evaluate(tmp_path, "--policy", str(out), "--episodes", "1", "--max-steps", "5", "--workers", "1")
     block = result["policies"][str(out / "model.zip")]
     assert block["algo"] == "sac" and block["mean_episode_length"] == 5
+
+
+def test_perturb_presets_combine_and_flags_override():
+    import argparse
+
+    from g1_locomanip_env.rl import add_perturbation_args, perturbation_from_args
+
+    parser = argparse.ArgumentParser()
+    add_perturbation_args(parser)
+    p = perturbation_from_args(parser.parse_args(["--perturb", "heavy,push", "--push-newtons", "40"]))
+    assert p.object_mass_kg == 1.2 and p.push_n == 40.0 and p.friction_scale == 1.0
+    assert not perturbation_from_args(parser.parse_args([])).active
+    with pytest.raises(SystemExit):
+        parser.parse_args(["--perturb", "windy"])

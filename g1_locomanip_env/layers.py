@@ -221,9 +221,8 @@ class _Monitor:
 
 
 def _grasp_gate_ok(env: G1LocoManipEnv, fsm: LocoManipStateMachine, gate_m: float) -> bool:
+    """The hand within ``gate_m`` of the grasp pose (``env.robot`` updated at the present state)."""
     robot = env.robot
-    state = env.bridge.state(env.data)
-    robot.update(state.q, state.v)
     hand = robot.placement(robot.frame_id(GRASP_HAND)).translation
     # the grasp pose relative to where the object is now (it may have been pushed)
     obj0 = np.asarray(fsm.geometry.object_position)
@@ -231,7 +230,38 @@ def _grasp_gate_ok(env: G1LocoManipEnv, fsm: LocoManipStateMachine, gate_m: floa
     return float(np.linalg.norm(hand - target)) <= gate_m
 
 
-class ResidualLayer:
+class _Layer:
+    """What every layer reports: the state machine (:attr:`_source`'s: the expert, or the observing monitor), its
+    command and walking goal, and the expert's action in task-mode encoding."""
+
+    env: G1LocoManipEnv
+    ranges: TaskRanges
+
+    @property
+    def _source(self) -> LocoManipExpert | _Monitor:
+        return self.monitor
+
+    @property
+    def command(self) -> FsmCommand | None:
+        return self._source.command
+
+    @property
+    def walk_goal(self) -> Pose2D | None:
+        return self._source.walk_goal
+
+    @property
+    def fsm(self) -> LocoManipStateMachine:
+        return self._source.fsm
+
+    @property
+    def phase(self) -> Phase:
+        return self.fsm.phase
+
+    def expert_action(self) -> NDArray[np.float32]:
+        return encode_task_action(self.env, self.command, self.walk_goal, self.ranges)
+
+
+class ResidualLayer(_Layer):
     name = "residual"
 
     def __init__(self, env: G1LocoManipEnv, scales: ResidualScales, ranges: TaskRanges, fsm: FsmConfig) -> None:
@@ -266,26 +296,11 @@ class ResidualLayer:
         return rec
 
     @property
-    def command(self) -> FsmCommand | None:
-        return self.expert.command
-
-    @property
-    def walk_goal(self) -> Pose2D | None:
-        return self.expert.walk_goal
-
-    @property
-    def phase(self) -> Phase:
-        return self.expert.phase
-
-    @property
-    def fsm(self) -> LocoManipStateMachine:
-        return self.expert.fsm
-
-    def expert_action(self) -> NDArray[np.float32]:
-        return encode_task_action(self.env, self.command, self.walk_goal, self.ranges)
+    def _source(self) -> LocoManipExpert:
+        return self.expert
 
 
-class TaskLayer:
+class TaskLayer(_Layer):
     name = "task"
 
     def __init__(self, env: G1LocoManipEnv, ranges: TaskRanges, fsm: FsmConfig,
@@ -325,7 +340,7 @@ class TaskLayer:
         robot.update(state.q, state.v)
         # grasp
         if a[6] > 0 and not env.grasp_active and _grasp_gate_ok(env, self.monitor.fsm, rg.grasp_gate_m):
-            before, after = engage_grasp(env, robot)
+            _, after = engage_grasp(env, robot)
             self._com_plan = _Plan(t, QuinticSegment.between(after, c.com.position_ref.copy(), self.com_shift_s))
         elif a[6] <= 0 and env.grasp_active:
             after = release_grasp(env, robot)
@@ -375,27 +390,8 @@ class TaskLayer:
         self.monitor.step(self.gait_done)
         return rec
 
-    @property
-    def command(self) -> FsmCommand | None:
-        return self.monitor.command
 
-    @property
-    def walk_goal(self) -> Pose2D | None:
-        return self.monitor.walk_goal
-
-    @property
-    def phase(self) -> Phase:
-        return self.monitor.fsm.phase
-
-    @property
-    def fsm(self) -> LocoManipStateMachine:
-        return self.monitor.fsm
-
-    def expert_action(self) -> NDArray[np.float32]:
-        return encode_task_action(self.env, self.command, self.walk_goal, self.ranges)
-
-
-class TorqueLayer:
+class TorqueLayer(_Layer):
     name = "torque"
 
     def __init__(self, env: G1LocoManipEnv, ranges: TaskRanges, fsm: FsmConfig) -> None:
@@ -408,8 +404,11 @@ class TorqueLayer:
 
     def run(self, a: NDArray[np.float64], n: int) -> StepRecord:
         env = self.env
-        if a[-1] > 0 and not env.grasp_active and _grasp_gate_ok(env, self.monitor.fsm, self.ranges.grasp_gate_m):
-            env.set_grasp(True)
+        if a[-1] > 0 and not env.grasp_active:
+            state = env.bridge.state(env.data)
+            env.robot.update(state.q, state.v)
+            if _grasp_gate_ok(env, self.monitor.fsm, self.ranges.grasp_gate_m):
+                env.set_grasp(True)
         elif a[-1] <= 0 and env.grasp_active:
             env.set_grasp(False)
         tau = a[:-1] * env.bridge.tau_limit
@@ -420,22 +419,3 @@ class TorqueLayer:
         if not env.unstable():
             self.monitor.step(gait_done=None)  # no gait in this mode: walks end when the robot stands still
         return rec
-
-    @property
-    def command(self) -> FsmCommand | None:
-        return self.monitor.command
-
-    @property
-    def walk_goal(self) -> Pose2D | None:
-        return self.monitor.walk_goal
-
-    @property
-    def phase(self) -> Phase:
-        return self.monitor.fsm.phase
-
-    @property
-    def fsm(self) -> LocoManipStateMachine:
-        return self.monitor.fsm
-
-    def expert_action(self) -> NDArray[np.float32]:
-        return encode_task_action(self.env, self.command, self.walk_goal, self.ranges)

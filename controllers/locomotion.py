@@ -15,6 +15,7 @@ import numpy as np
 import pinocchio as pin
 from numpy.typing import NDArray
 
+from controllers.frames import rz
 from controllers.gait import GaitConfig, GaitSample, Pose2D, WalkingPattern
 from controllers.gait.support import convex_hull
 from controllers.robot_description import ACTUATED_JOINTS, FEET, foot_contact_points, sole_frame_name, sole_offset
@@ -29,15 +30,10 @@ UPPER_BODY_WALKING_POSTURE = TaskGains(kp=50.0, weight=10.0)
 _SIDE_TO_FOOT = {foot.split("_")[0]: foot for foot in FEET}
 
 
-def _rz(yaw: float) -> NDArray[np.float64]:
-    c, s = math.cos(yaw), math.sin(yaw)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-
-
 def sole_pose4(controller: WholeBodyController, side: str) -> NDArray[np.float64]:
     """A sole's present ``[x, y, z, yaw]`` from the controller's model state."""
     robot = controller.robot
-    T = robot.fk_frame(robot.q, sole_frame_name(_SIDE_TO_FOOT[side]))
+    T = robot.placement(robot.frame_id(sole_frame_name(_SIDE_TO_FOOT[side])))
     return np.array([*T.translation, pin.rpy.matrixToRpy(T.rotation)[2]])
 
 
@@ -139,12 +135,12 @@ class GaitTracker:
             x, y, z, yaw = state.pose
             vel = np.array([*state.vel[:3], 0.0, 0.0, state.vel[3]])
             acc = np.array([*state.acc[:3], 0.0, 0.0, state.acc[3]])
-            task.set_reference(pin.SE3(_rz(yaw), np.array([x, y, z])), vel, acc)
+            task.set_reference(pin.SE3(rz(yaw), np.array([x, y, z])), vel, acc)
             if self._in_contact.get(side) != state.in_contact:
                 task.set_weight(self._foot_weight * (1.0 if state.in_contact else self.swing_weight_scale))
                 self._in_contact[side] = state.in_contact
             yaws.append(yaw)
         mean_yaw = yaws[0] + 0.5 * math.atan2(math.sin(yaws[1] - yaws[0]), math.cos(yaws[1] - yaws[0]))
-        c.pelvis.set_reference(_rz(mean_yaw))
+        c.pelvis.set_reference(rz(mean_yaw))
         c.set_stance(*s.stance)
         return s

@@ -9,7 +9,9 @@ from __future__ import annotations
 
 import functools
 import importlib.metadata
+from collections.abc import Mapping
 from pathlib import Path
+from types import MappingProxyType
 from xml.etree import ElementTree
 
 import numpy as np
@@ -20,6 +22,7 @@ __all__ = [
     "HANDS",
     "LOCKED_JOINTS",
     "NUM_ACTUATED",
+    "STAND_POSE",
     "URDF_MESH_PREFIX",
     "contact_frame_names",
     "foot_contact_points",
@@ -69,6 +72,23 @@ ACTUATED_JOINTS: tuple[str, ...] = (
     "right_wrist_roll_joint",
 )
 NUM_ACTUATED = len(ACTUATED_JOINTS)
+
+#: Joint angles (rad) of the nominal standing posture (unlisted joints 0): knees slightly bent, hip pitch + knee +
+#: ankle pitch summing to zero so the soles are level, arms relaxed in front of the body.
+STAND_POSE: Mapping[str, float] = MappingProxyType({
+    "left_hip_pitch_joint": -0.20,
+    "left_knee_joint": 0.42,
+    "left_ankle_pitch_joint": -0.22,
+    "right_hip_pitch_joint": -0.20,
+    "right_knee_joint": 0.42,
+    "right_ankle_pitch_joint": -0.22,
+    "left_shoulder_pitch_joint": 0.20,
+    "left_shoulder_roll_joint": 0.20,
+    "left_elbow_joint": 0.90,
+    "right_shoulder_pitch_joint": 0.20,
+    "right_shoulder_roll_joint": -0.20,
+    "right_elbow_joint": 0.90,
+})
 
 #: Foot and hand frames (URDF link names; bodies in MuJoCo, BODY frames in Pinocchio).
 FEET: tuple[str, str] = ("left_ankle_roll_link", "right_ankle_roll_link")

@@ -91,6 +91,11 @@ class G1WholeBodyModel:
         self._lower = np.tril_indices(self.nv, -1)
         self._robot_mass = self.total_mass
         self._payload: tuple[int, pin.Inertia] | None = None  # (joint id, the joint's own inertia before)
+        #: Pinocchio passes run so far (calls of :meth:`update`): what a tick costs in rigid-body analysis.
+        self.update_count = 0
+        #: Changes whenever what :attr:`data` describes changes (an update, a payload attached or detached): a
+        #: reader that updated the model at a state knows it still holds that state while this is unchanged.
+        self.revision = 0
 
     @staticmethod
     def _add_foot_frames(model: pin.Model) -> None:
@@ -129,6 +134,8 @@ class G1WholeBodyModel:
         d.M[self._lower] = d.M.T[self._lower]  # CRBA fills the upper triangle only
         self._q[:] = q
         self._v[:] = v
+        self.update_count += 1
+        self.revision += 1
 
     @property
     def q(self) -> NDArray[np.float64]:
@@ -263,6 +270,7 @@ class G1WholeBodyModel:
         self.model.frames[self.frame_id(PAYLOAD_FRAME)] = pf
         self.total_mass = self._robot_mass + float(mass)
         self._q[:] = np.nan  # cached state is stale
+        self.revision += 1
 
     def detach_payload(self) -> None:
         """Undo :meth:`attach_payload` (no-op without a payload)."""
@@ -276,6 +284,7 @@ class G1WholeBodyModel:
         self._payload = None
         self.total_mass = self._robot_mass
         self._q[:] = np.nan
+        self.revision += 1
 
     def compute_com_with_load(
         self, q: NDArray[np.float64], mass: float, frame: str, offset: NDArray[np.float64]

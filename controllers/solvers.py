@@ -14,7 +14,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["SOLVERS", "OsqpSolver", "ProxsuiteSolver", "QPProblem", "RawSolution", "import_proxsuite", "make_solver"]
+__all__ = ["SOLVERS", "OsqpSolver", "ProxsuiteSetup", "ProxsuiteSolver", "QPProblem", "RawSolution", "make_solver",
+           "setup_proxsuite"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -62,22 +63,14 @@ def _single_threaded_openmp(proxqp) -> bool:
     return False
 
 
-#: proxsuite's build without AVX2 / AVX-512 kernels (see import_proxsuite).
+#: proxsuite's build without AVX2 / AVX-512 kernels (see setup_proxsuite).
 PROXSUITE_BASELINE_BUILD = "proxsuite.proxsuite_pywrap"
 
 
-def import_proxsuite():
-    """proxsuite, loaded in its baseline build (no AVX2 / AVX-512 kernels), and whether that build is the one loaded.
-
-    On import, proxsuite picks its AVX-512 or AVX2 build when the CPU has the instructions. Those builds give
-    results that depend on where in memory the solver's workspace lies: replaying one recorded expert episode
-    into fresh solvers gave one of two bitwise outcomes (first difference 6e-11 m in the state after ~1200 QPs,
-    AVX-512 and AVX2 alike), so two runs from the same seed and actions were not identical. The baseline build
-    gave the same bits in every replay at the same speed (a 16 s expert run: 7.0-7.3 s against 7.1-7.5 s).
-    proxsuite has no setting for it, so its instruction-set probe is answered "no" for its first import. If
-    proxsuite was already imported elsewhere, that choice stands (a second build cannot be loaded next to it).
-    """
+def _import_baseline_build():
+    """proxsuite, imported in its baseline build unless it was imported before (then that build stays)."""
     if "proxsuite" not in sys.modules:
+        # proxsuite picks its build on its first import by asking its own instruction-set probe; answer "no".
         probe = types.ModuleType("proxsuite.instructionset")
         probe.has_AVX512F = probe.has_AVX2 = lambda: False
         sys.modules["proxsuite.instructionset"] = probe
@@ -87,11 +80,42 @@ def import_proxsuite():
             del sys.modules["proxsuite.instructionset"]
     import proxsuite
 
+    return proxsuite
+
+
+@dataclass(frozen=True, slots=True)
+class ProxsuiteSetup:
+    """What :func:`setup_proxsuite` chose: the module, and whether it runs reproducibly."""
+
+    module: types.ModuleType
+    baseline_build: bool  # the build without AVX2 / AVX-512 kernels is the one loaded
+    single_threaded: bool  # proxsuite's OpenMP team has one thread (in the calling thread)
+
+    @property
+    def reproducible(self) -> bool:
+        """Same problems, same bits."""
+        return self.baseline_build and self.single_threaded
+
+
+def setup_proxsuite() -> ProxsuiteSetup:
+    """Load proxsuite for reproducible solves: its baseline build, single-threaded. Called by
+    :class:`ProxsuiteSolver`'s constructor (nothing happens when this module is imported); idempotent.
+
+    Build: on its first import proxsuite picks its AVX-512 or AVX2 build when the CPU has the instructions. Those
+    builds give results that depend on where in memory the solver's workspace lies: replaying one recorded expert
+    episode into fresh solvers gave one of two bitwise outcomes (first difference 6e-11 m in the state after ~1200
+    QPs, AVX-512 and AVX2 alike), so two runs from the same seed and actions were not identical. The baseline build
+    gave the same bits in every replay at the same speed (a 16 s expert run: 7.0-7.3 s against 7.1-7.5 s). proxsuite
+    has no setting for it, so its instruction-set probe is answered "no" for that first import. If proxsuite was
+    already imported by someone else, its build stays (a second build cannot be loaded next to it) and
+    ``baseline_build`` says so.
+
+    Threads: see :func:`_single_threaded_openmp`.
+    """
+    proxsuite = _import_baseline_build()
     loaded = getattr(proxsuite, "_submodule", None)
-    return proxsuite, getattr(loaded, "__name__", "") == PROXSUITE_BASELINE_BUILD
-
-
-import_proxsuite()  # on importing this module, before anything else can pick the build
+    baseline = getattr(loaded, "__name__", "") == PROXSUITE_BASELINE_BUILD
+    return ProxsuiteSetup(proxsuite, baseline, _single_threaded_openmp(proxsuite.proxqp))
 
 
 class ProxsuiteSolver:
@@ -102,12 +126,10 @@ class ProxsuiteSolver:
 
     def __init__(self, n: int, n_eq: int, n_in: int, *, eps_abs: float = 1e-7, eps_primal_inf: float = 1e-12,
                  max_iter: int = 100, mu_in: float = 1e-2, mu_eq: float = 1e-3, rho: float = 1e-7) -> None:
-        proxsuite, self.baseline_build = import_proxsuite()
-        self._proxqp = proxsuite.proxqp
-        #: Whether proxsuite runs single-threaded; see _single_threaded_openmp.
-        self.single_threaded = _single_threaded_openmp(self._proxqp)
-        #: Same problems, same bits: single-threaded, baseline build (see import_proxsuite).
-        self.reproducible = self.single_threaded and self.baseline_build
+        #: The build and thread count chosen for reproducible solves (see setup_proxsuite).
+        self.setup = setup_proxsuite()
+        self.reproducible = self.setup.reproducible
+        self._proxqp = self.setup.module.proxqp
         self.n, self.n_eq, self.n_in = n, n_eq, n_in
         # eps_abs 1e-7 N (or m/s^2): ten times inside the controller's acceptance tolerance on the EoM residual;
         # with the proximal weight rho 1e-7 (default 1e-6) walking QPs take 2.7 warm iterations instead of 3.7.

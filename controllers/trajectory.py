@@ -5,8 +5,9 @@ minimum-jerk profile ``p0 + (p1 - p0)(10 s^3 - 15 s^4 + 6 s^5)``. Time is clampe
 and after the end, ``sample`` returns the boundary conditions there.
 
 Rotations: :class:`SO3Path` turns about one fixed axis with a quintic time law, and :class:`SE3Segment` pairs it
-with a quintic in position (the hand references of the state machine). Pure numpy (no Pinocchio) so the state
-machine that uses them stays free of the rigid-body library.
+with a quintic in position (the hand references of the state machine). :class:`TimedSegment` starts any of them at
+a given time (the planners' reference paths: ``plan.sample(t)`` at the controller's clock). Pure numpy (no
+Pinocchio) so the state machine that uses them stays free of the rigid-body library.
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-__all__ = ["QuinticSegment", "SE3Segment", "SO3Path", "so3_exp", "so3_log"]
+__all__ = ["QuinticSegment", "SE3Segment", "SO3Path", "TimedSegment", "so3_exp", "so3_log"]
 
 
 def _hat(w: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -149,3 +150,14 @@ class SE3Segment:
         p, v, a = self.position.sample(t)
         R, w, dw = self.rotation.sample(t)
         return p, R, v, w, a, dw
+
+
+@dataclass(frozen=True)
+class TimedSegment:
+    """A path started at time ``t0`` (s): ``sample(t)`` is ``segment.sample(t - t0)``, clamped like the segment."""
+
+    t0: float
+    segment: QuinticSegment | SO3Path | SE3Segment
+
+    def sample(self, t: float) -> tuple:
+        return self.segment.sample(t - self.t0)

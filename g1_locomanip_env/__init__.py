@@ -1,6 +1,8 @@
 """Gymnasium environment of the Unitree G1 23-DOF doing loco-manipulation in MuJoCo.
 
-Importing the package registers ``G1LocoManip-v0``. Off-screen rendering needs an OpenGL backend chosen before
+Importing the package registers ``G1LocoManip-v0``. Layers, bottom up (no module imports one above it):
+``config -> scene -> bridge -> sim -> measure / grasp -> expert -> layers -> status / observation / rewards -> env ->
+scripted / rl`` (and the scenarios, on a :class:`G1Sim`). Off-screen rendering needs an OpenGL backend chosen before
 MuJoCo is imported: with no display, ``MUJOCO_GL`` defaults to ``egl`` here (set it yourself to override).
 """
 
@@ -19,15 +21,19 @@ from g1_locomanip_env.config import (  # noqa: E402
     SimConfig,
     StandPose,
     TableConfig,
+    TaskCriteria,
 )
 from g1_locomanip_env.env import ACTION_MODES, G1LocoManipEnv  # noqa: E402
 from g1_locomanip_env.layers import ResidualScales, TaskRanges  # noqa: E402
 from g1_locomanip_env.scripted import ScriptedExpert  # noqa: E402
+from g1_locomanip_env.sim import G1Sim  # noqa: E402
+from g1_locomanip_env.status import TaskStatus  # noqa: E402
 
 __all__ = [
     "ACTION_MODES",
     "ENV_ID",
     "G1LocoManipEnv",
+    "G1Sim",
     "Perturbation",
     "ResidualScales",
     "RewardConfig",
@@ -37,7 +43,9 @@ __all__ = [
     "SimConfig",
     "StandPose",
     "TableConfig",
+    "TaskCriteria",
     "TaskRanges",
+    "TaskStatus",
 ]
 
 ENV_ID = "G1LocoManip-v0"

@@ -10,9 +10,19 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from controllers.robot_description import ACTUATED_JOINTS
+from controllers.robot_description import ACTUATED_JOINTS, STAND_POSE
 
-__all__ = ["Perturbation", "RewardConfig", "SceneConfig", "SceneRandomization", "SimConfig", "StandPose", "TableConfig"]
+__all__ = [
+    "Perturbation",
+    "RewardConfig",
+    "SceneConfig",
+    "SceneRandomization",
+    "SimConfig",
+    "StandPose",
+    "TableConfig",
+    "TaskCriteria",
+    "episode_scene",
+]
 
 
 def _check_positive(name: str, *values: float) -> None:
@@ -161,15 +171,64 @@ class Perturbation:
         )
 
 
+def episode_scene(
+    base: SceneConfig,
+    seed: int | None = None,
+    *,
+    randomization: SceneRandomization | None = None,
+    object_mass_kg: float | None = None,
+    perturbation: Perturbation | None = None,
+) -> tuple[SceneConfig, float]:
+    """The scene of one episode and the object mass the controllers believe: ``base``, drawn from ``seed`` by
+    ``randomization`` (None: ``base`` itself), with ``object_mass_kg`` replacing the object's mass, then made harder
+    by ``perturbation`` (which the controllers are not told of: the believed mass is the scene's before it)."""
+    scene = base if randomization is None else randomization.sample(base, seed)
+    if object_mass_kg is not None:
+        scene = replace(scene, object_mass_kg=float(object_mass_kg))
+    believed = float(scene.object_mass_kg)
+    if perturbation is not None:
+        scene = perturbation.apply(scene)
+    return scene, believed
+
+
+@dataclass(frozen=True, kw_only=True)
+class TaskCriteria:
+    """What the task's stages and its success mean, measured on the simulator (the task status,
+    :func:`g1_locomanip_env.status.task_status`; the env's termination, rewards and every script read it).
+
+    The object is *held* while the grasp weld is engaged and *lifted* while held ``lift_m`` above where it lay; it
+    *rests* on a surface whose normal force carries at least ``resting_fraction`` of its weight; it is *placed*
+    when it rests on the place table within ``place_tolerance_m`` (xy) of the target and is released; it is
+    *dropped* when not held and below ``drop_height_m``. The robot has *stepped back* with its feet midpoint
+    ``retreat_distance_m`` from the object (xy) and its CoM slower than ``still_speed_mps``. Success: placed after
+    a lift, stepped back, not fallen.
+    """
+
+    lift_m: float = 0.08
+    place_tolerance_m: float = 0.05
+    resting_fraction: float = 0.5
+    drop_height_m: float = 0.4
+    retreat_distance_m: float = 0.4
+    still_speed_mps: float = 0.05
+
+    def __post_init__(self) -> None:
+        _check_positive("TaskCriteria lift_m/place_tolerance_m/retreat_distance_m/still_speed_mps", self.lift_m,
+                        self.place_tolerance_m, self.retreat_distance_m, self.still_speed_mps)
+        if not (math.isfinite(self.drop_height_m) and self.drop_height_m >= 0):
+            raise ValueError(f"TaskCriteria.drop_height_m must be finite and >= 0, got {self.drop_height_m}")
+        if not 0 < self.resting_fraction <= 1:
+            raise ValueError(f"TaskCriteria.resting_fraction must be in (0, 1], got {self.resting_fraction}")
+
+
 @dataclass(frozen=True, kw_only=True)
 class RewardConfig:
-    """Weights of the reward terms. Stage progress (each in [0, 1]; a stage passed counts in full): ``approach``
-    (hand to the grasp pose: 1 - tanh(d / approach_scale_m)), ``grasp`` (object held), ``lift`` (held object's
-    height over where it lay, per ``lift_m``), ``carry`` (held and lifted object to the target: 1 - tanh(d /
-    carry_scale_m)), ``place`` (resting on the target surface within ``place_tolerance_m``, released). Each stage
-    term of a step is its weight times the change of its progress. Then ``success`` (once), ``fall`` and ``drop``
-    (once, negative) and ``effort`` (-weight * mean((tau / tau_max)^2) over the step's ticks). A whole expert
-    episode earns the five stage weights (10) + success (10) - effort (~0.4)."""
+    """Weights of the reward terms (:mod:`g1_locomanip_env.rewards`). Stage progress (each in [0, 1]; a stage
+    passed counts in full): ``approach`` (hand to the grasp pose: 1 - tanh(d / approach_scale_m)), ``grasp``
+    (object held), ``lift`` (held object's height over where it lay, per ``lift_m``), ``carry`` (held and lifted
+    object to the target: 1 - tanh(d / carry_scale_m)), ``place`` (placed: :class:`TaskCriteria`). Each stage term
+    of a step is its weight times the change of its progress. Then ``success`` (once), ``fall`` and ``drop`` (once,
+    negative) and ``effort`` (-weight * mean((tau / tau_max)^2) over the step's ticks). A whole expert episode
+    earns the five stage weights (10) + success (10) - effort (~0.4)."""
 
     approach: float = 1.0
     grasp: float = 1.0
@@ -183,41 +242,21 @@ class RewardConfig:
     approach_scale_m: float = 0.2
     carry_scale_m: float = 0.3
     lift_m: float = 0.08
-    place_tolerance_m: float = 0.05
-    #: Success also needs the robot to have stepped back: feet midpoint this far from the object (xy), standing.
-    retreat_distance_m: float = 0.4
-    still_speed_mps: float = 0.05
 
     def __post_init__(self) -> None:
         for name in ("approach", "grasp", "lift", "carry", "place", "success", "fall", "drop", "effort"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
                 raise ValueError(f"RewardConfig.{name} must be finite and >= 0, got {value}")
-        _check_positive("RewardConfig scales", self.approach_scale_m, self.carry_scale_m, self.lift_m,
-                        self.place_tolerance_m, self.retreat_distance_m, self.still_speed_mps)
+        _check_positive("RewardConfig scales", self.approach_scale_m, self.carry_scale_m, self.lift_m)
 
 
 @dataclass(frozen=True, kw_only=True)
 class StandPose:
-    """Joint angles (rad) of the ``stand`` keyframe; unlisted joints are 0. The base height is computed so the
-    feet rest on the floor. Hip pitch + knee + ankle pitch sum to zero so the soles are level."""
+    """Joint angles (rad) of the ``stand`` keyframe (default: the robot's nominal :data:`STAND_POSE`); unlisted
+    joints are 0. The base height is computed so the feet rest on the floor."""
 
-    joints: dict[str, float] = field(
-        default_factory=lambda: {
-            "left_hip_pitch_joint": -0.20,
-            "left_knee_joint": 0.42,
-            "left_ankle_pitch_joint": -0.22,
-            "right_hip_pitch_joint": -0.20,
-            "right_knee_joint": 0.42,
-            "right_ankle_pitch_joint": -0.22,
-            "left_shoulder_pitch_joint": 0.20,
-            "left_shoulder_roll_joint": 0.20,
-            "left_elbow_joint": 0.90,
-            "right_shoulder_pitch_joint": 0.20,
-            "right_shoulder_roll_joint": -0.20,
-            "right_elbow_joint": 0.90,
-        }
-    )
+    joints: dict[str, float] = field(default_factory=lambda: dict(STAND_POSE))
 
     def __post_init__(self) -> None:
         unknown = set(self.joints) - set(ACTUATED_JOINTS)

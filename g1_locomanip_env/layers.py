@@ -7,13 +7,14 @@
   hand's grasp point goes, a walking velocity for the gait generator, grasp on/off; the QP makes the torques.
 * :class:`TorqueLayer` (``"torque"``): normalised joint torques held over the env step, and grasp on/off.
 
-Every layer keeps the same per-step record (:class:`StepRecord`: QP times and failures, torque effort) and a
-state-machine *monitor*: in residual mode it is the expert's own state machine; in the other modes the same state
-machine runs on the measured state once per env step (it only observes: its phase goes into the observation and
-its command, encoded by :func:`encode_task_action`, is the expert's action in ``info``).
+Every layer runs on a :class:`~g1_locomanip_env.sim.G1Sim` (it knows nothing of Gymnasium), keeps the same per-step
+record (:class:`StepRecord`: QP times and failures, torque effort) and a state-machine *monitor*: in residual mode
+it is the expert's own state machine; in the other modes the same state machine runs on the measured state once per
+env step (it only observes: its phase goes into the observation and its command, encoded by
+:func:`encode_task_action`, is the expert's action in ``info``).
 
-Grasp: the weld engages only with the hand's grasp point within ``grasp_gate_m`` of the expert's grasp pose
-(:meth:`LocoManipStateMachine.grasp_position`), otherwise the command is ignored (the weld would hold the object
+Grasp: the weld engages only with the hand within ``grasp_gate_m`` of the expert's grasp pose over the object
+(:func:`g1_locomanip_env.grasp.at_grasp_pose`), otherwise the command is ignored (the weld would hold the object
 wherever it is, at any distance).
 """
 
@@ -21,36 +22,24 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
-from typing import TYPE_CHECKING
 
-import mujoco
 import numpy as np
 import pinocchio as pin
 from numpy.typing import NDArray
 
 from controllers.expert import FsmCommand, FsmConfig, LocoManipStateMachine, Phase
+from controllers.frames import feet_midpoint, from_frame, pelvis_frame, rz, to_frame
 from controllers.gait import GaitConfig, Pose2D
 from controllers.locomotion import GaitTracker
 from controllers.qp import WbcSolution
 from controllers.robot_model import PAYLOAD_FRAME
-from controllers.trajectory import QuinticSegment
+from controllers.trajectory import TimedSegment
 from controllers.wbc import WbcConfig, WholeBodyController
-from g1_locomanip_env.expert import (
-    EXPERT_WBC_CONFIG,
-    GRASP_HAND,
-    LocoManipExpert,
-    _Plan,
-    engage_grasp,
-    feet_midpoint,
-    measure_fsm_inputs,
-    pelvis_frame,
-    release_grasp,
-    task_geometry,
-)
+from g1_locomanip_env.expert import EXPERT_WBC_CONFIG, GRASP_HAND, LocoManipExpert
+from g1_locomanip_env.grasp import at_grasp_pose, switch_grasp
+from g1_locomanip_env.measure import measure_fsm_inputs, task_geometry
+from g1_locomanip_env.sim import G1Sim
 from g1_locomanip_env.wbc_loop import WbcLoop
-
-if TYPE_CHECKING:
-    from g1_locomanip_env.env import G1LocoManipEnv
 
 __all__ = [
     "RESIDUAL_ACTIONS",
@@ -154,44 +143,27 @@ class StepRecord:
                 self.fallback = sol.fallback
 
 
-def _yaw(yaw: float) -> NDArray[np.float64]:
-    c, s = math.cos(yaw), math.sin(yaw)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-
-
-def _to_walk(frame: Pose2D, p_world: NDArray[np.float64]) -> NDArray[np.float64]:
-    rel = _yaw(frame.yaw).T @ (p_world - np.array([frame.x, frame.y, 0.0]))
-    rel[2] = p_world[2]
-    return rel
-
-
-def _from_walk(frame: Pose2D, p: NDArray[np.float64]) -> NDArray[np.float64]:
-    world = _yaw(frame.yaw) @ np.array([p[0], p[1], 0.0]) + np.array([frame.x, frame.y, 0.0])
-    world[2] = p[2]
-    return world
-
-
 def encode_task_action(
-    env: G1LocoManipEnv, cmd: FsmCommand | None, walk_goal: Pose2D | None, ranges: TaskRanges
+    sim: G1Sim, cmd: FsmCommand | None, walk_goal: Pose2D | None, ranges: TaskRanges
 ) -> NDArray[np.float32]:
-    """The state machine's command ``cmd`` as a task-mode action, at the present state (``env.robot`` updated at
+    """The state machine's command ``cmd`` as a task-mode action, at the present state (``sim.robot`` updated at
     it): the hand's target as the grasp point the task mode tracks (the hand, or the held object's centre), the
     walking velocity that makes the task mode's gait walk to ``walk_goal``, and the weld."""
-    robot = env.robot
+    robot = sim.robot
     frame = pelvis_frame(robot)
-    held = env.grasp_active
+    held = sim.grasp_active
     tracked = robot.placement(robot.frame_id(PAYLOAD_FRAME if held and robot.payload_mass > 0 else GRASP_HAND))
     if cmd is None or cmd.hand is None:
         hand = tracked.translation.copy()  # hold where it is
     else:
         h = cmd.hand
-        p = _from_walk(frame, h.position) if h.frame == "walk" else np.asarray(h.position, dtype=float)
+        p = from_frame(frame, h.position) if h.frame == "walk" else np.asarray(h.position, dtype=float)
         if (h.point == "object") != held:  # the command is for the other point: carry over their present offset
             other = robot.placement(robot.frame_id(GRASP_HAND if held else PAYLOAD_FRAME)).translation
             p = p + (tracked.translation - other)
         hand = p
     a = np.zeros(len(TASK_ACTIONS))
-    a[0:3] = ranges.hand_action(_to_walk(frame, hand))
+    a[0:3] = ranges.hand_action(to_frame(frame, hand))
     if cmd is not None and cmd.walking and walk_goal is not None:
         rel = np.array(feet_midpoint(robot).relative(walk_goal))
         a[3:6] = np.clip(rel / ranges.lookahead_s / ranges.walk_scale, -1.0, 1.0)
@@ -202,39 +174,28 @@ def encode_task_action(
 class _Monitor:
     """The state machine run as an observer once per env step (task and torque modes)."""
 
-    def __init__(self, env: G1LocoManipEnv, config: FsmConfig) -> None:
-        self.env = env
-        self.fsm = LocoManipStateMachine(task_geometry(env), config)
+    def __init__(self, sim: G1Sim, config: FsmConfig) -> None:
+        self.sim = sim
+        self.fsm = LocoManipStateMachine(task_geometry(sim), config)
         self.command: FsmCommand | None = None
         self.walk_goal: Pose2D | None = None
 
     def step(self, gait_done: bool | None) -> None:
         """``gait_done=None``: a walk counts as done when the robot stands still (no gait: torque mode)."""
-        env = self.env
-        state = env.bridge.state(env.data)
-        env.robot.update(state.q, state.v)
+        sim = self.sim
+        sim.read_state()
         if gait_done is None:
-            gait_done = float(np.linalg.norm(env.robot.data.vcom[0])) < self.fsm.config.settle_speed_mps
-        self.command = self.fsm.step(measure_fsm_inputs(env, env.robot, gait_done=gait_done))
+            gait_done = float(np.linalg.norm(sim.robot.data.vcom[0])) < self.fsm.config.settle_speed_mps
+        self.command = self.fsm.step(measure_fsm_inputs(sim, gait_done=gait_done))
         if self.command.walk_goal is not None:
             self.walk_goal = self.command.walk_goal
-
-
-def _grasp_gate_ok(env: G1LocoManipEnv, fsm: LocoManipStateMachine, gate_m: float) -> bool:
-    """The hand within ``gate_m`` of the grasp pose (``env.robot`` updated at the present state)."""
-    robot = env.robot
-    hand = robot.placement(robot.frame_id(GRASP_HAND)).translation
-    # the grasp pose relative to where the object is now (it may have been pushed)
-    obj0 = np.asarray(fsm.geometry.object_position)
-    target = fsm.grasp_position() + (env.data.xpos[env.handles.object_body] - obj0)
-    return float(np.linalg.norm(hand - target)) <= gate_m
 
 
 class _Layer:
     """What every layer reports: the state machine (:attr:`_source`'s: the expert, or the observing monitor), its
     command and walking goal, and the expert's action in task-mode encoding."""
 
-    env: G1LocoManipEnv
+    sim: G1Sim
     ranges: TaskRanges
 
     @property
@@ -258,40 +219,44 @@ class _Layer:
         return self.fsm.phase
 
     def expert_action(self) -> NDArray[np.float32]:
-        return encode_task_action(self.env, self.command, self.walk_goal, self.ranges)
+        """The scripted expert's present command as a task-mode action (the model updated at the present state)."""
+        return encode_task_action(self.sim, self.command, self.walk_goal, self.ranges)
 
 
 class ResidualLayer(_Layer):
+    """The expert ticks every physics step; the action shifts its references (module docstring)."""
+
     name = "residual"
 
-    def __init__(self, env: G1LocoManipEnv, scales: ResidualScales, ranges: TaskRanges, fsm: FsmConfig) -> None:
-        self.env, self.scales, self.ranges, self.fsm_config = env, scales, ranges, fsm
+    def __init__(self, sim: G1Sim, control_dt: float, scales: ResidualScales, ranges: TaskRanges,
+                 fsm: FsmConfig) -> None:
+        self.sim, self.control_dt, self.scales, self.ranges, self.fsm_config = sim, control_dt, scales, ranges, fsm
         self.size = len(RESIDUAL_ACTIONS)
         self.expert: LocoManipExpert | None = None
 
     def reset(self) -> None:
-        self.expert = LocoManipExpert(self.env, fsm_config=self.fsm_config)
+        self.expert = LocoManipExpert(self.sim, fsm_config=self.fsm_config)
         self._goal_shift = np.zeros(3)
         self._goal_of: Pose2D | None = None  # the walk goal _goal_shift belongs to
 
     def run(self, a: NDArray[np.float64], n: int) -> StepRecord:
-        env, ex = self.env, self.expert
+        sim, ex = self.sim, self.expert
         r = a * self.scales.scale()
-        R = _yaw(pelvis_frame(env.robot).yaw)
+        R = rz(pelvis_frame(sim.robot).yaw)
         walking = ex.command is not None and ex.command.walking
         if walking:  # the goal moves at the commanded rate (heading axes), reset with every new walk
             if ex.walk_goal is not None and ex.walk_goal is not self._goal_of:
                 self._goal_shift = np.zeros(3)
-            self._goal_shift = self._goal_shift + np.array([*(R[:2, :2] @ r[6:8]), r[8]]) * env.control_dt
+            self._goal_shift = self._goal_shift + np.array([*(R[:2, :2] @ r[6:8]), r[8]]) * self.control_dt
         self._goal_of = ex.walk_goal
         ex.set_residual(R @ r[0:3], R @ r[3:6], self._goal_shift if walking else None)
         rec = StepRecord()
-        limit = env.bridge.tau_limit
+        limit = sim.bridge.tau_limit
         for _ in range(n):
             sol = ex.tick()
-            mujoco.mj_step(env.model, env.data)
+            sim.step_physics()
             rec.add(sol.tau / limit, sol)
-            if env.unstable():
+            if sim.unstable():
                 break
         return rec
 
@@ -301,65 +266,62 @@ class ResidualLayer(_Layer):
 
 
 class TaskLayer(_Layer):
+    """The action is the task-space command; the layer's own controller and gait track it (module docstring)."""
+
     name = "task"
 
-    def __init__(self, env: G1LocoManipEnv, ranges: TaskRanges, fsm: FsmConfig,
+    def __init__(self, sim: G1Sim, control_dt: float, ranges: TaskRanges, fsm: FsmConfig,
                  wbc_config: WbcConfig | None = None, com_shift_s: float = 1.0) -> None:
-        self.env, self.ranges, self.fsm_config = env, ranges, fsm
+        self.sim, self.control_dt, self.ranges, self.fsm_config = sim, control_dt, ranges, fsm
         base = wbc_config or EXPERT_WBC_CONFIG
-        self.wbc_config = replace(base, dt=env.model.opt.timestep)
-        self.gait_config = GaitConfig(dt=env.model.opt.timestep)
+        self.wbc_config = replace(base, dt=sim.timestep)
+        self.gait_config = GaitConfig(dt=sim.timestep)
         self.com_shift_s = com_shift_s
         self.size = len(TASK_ACTIONS)
 
     def reset(self) -> None:
-        env = self.env
-        env.robot.detach_payload()
-        state = env.bridge.state(env.data)
-        self.controller = c = WholeBodyController(env.robot, self.wbc_config)
-        c.hold_current(state)
+        sim, robot = self.sim, self.sim.robot
+        robot.detach_payload()
+        self.controller = c = WholeBodyController(robot, self.wbc_config)
+        c.hold_current(sim.read_state())
         c.set_hand_active(GRASP_HAND, True)
         self.tracker = GaitTracker(c, self.gait_config)
-        self.loop = WbcLoop(env.model, env.data, env.bridge, c)
-        hand = env.robot.placement(env.robot.frame_id(GRASP_HAND))
+        self.loop = WbcLoop(sim, c)
+        hand = robot.placement(robot.frame_id(GRASP_HAND))
         self._hand_rotation = hand.rotation.copy()  # (the expert's hand task is position-only)
         self._hand_ref = hand.translation.copy()
         self._goal: Pose2D | None = None
-        self._com_plan: _Plan | None = None
-        self.monitor = _Monitor(env, self.fsm_config)
+        self._com_plan: TimedSegment | None = None
+        self.monitor = _Monitor(sim, self.fsm_config)
         self.monitor.step(gait_done=False)
 
     @property
     def gait_done(self) -> bool:
-        return self.tracker.pattern is not None and self.tracker.done(float(self.env.data.time))
+        return self.tracker.pattern is not None and self.tracker.done(self.sim.time)
 
     def run(self, a: NDArray[np.float64], n: int) -> StepRecord:
-        env, robot, c, rg = self.env, self.env.robot, self.controller, self.ranges
-        t = float(env.data.time)
-        state = env.bridge.state(env.data)
-        robot.update(state.q, state.v)
-        # grasp
-        if a[6] > 0 and not env.grasp_active and _grasp_gate_ok(env, self.monitor.fsm, rg.grasp_gate_m):
-            _, after = engage_grasp(env, robot)
-            self._com_plan = _Plan(t, QuinticSegment.between(after, c.com.position_ref.copy(), self.com_shift_s))
-        elif a[6] <= 0 and env.grasp_active:
-            after = release_grasp(env, robot)
-            self._com_plan = _Plan(t, QuinticSegment.between(after, c.com.position_ref.copy(), self.com_shift_s))
+        sim, robot, c, rg, dt = self.sim, self.sim.robot, self.controller, self.ranges, self.control_dt
+        t = sim.time
+        sim.read_state()
+        # grasp: weld and payload, and the CoM reference from the combined CoM back over the stance
+        engage = a[6] > 0 and not sim.grasp_active and at_grasp_pose(sim, self.fsm_config, rg.grasp_gate_m)
+        if engage or (a[6] <= 0 and sim.grasp_active):
+            self._com_plan, _ = switch_grasp(sim, engage, t, c.com.position_ref.copy(), self.com_shift_s)
         task = c.hands[GRASP_HAND]
-        point = PAYLOAD_FRAME if env.grasp_active else GRASP_HAND
+        point = PAYLOAD_FRAME if sim.grasp_active else GRASP_HAND
         if task.frame != point:
             task.frame = point
             self._hand_ref = robot.placement(robot.frame_id(point)).translation.copy()
         # hand: towards the commanded point at a bounded speed, interpolated over the ticks
-        target = _from_walk(pelvis_frame(robot), rg.hand_point(a[0:3]))
+        target = from_frame(pelvis_frame(robot), rg.hand_point(a[0:3]))
         delta = target - self._hand_ref
-        reach = rg.hand_speed_mps * env.control_dt
+        reach = rg.hand_speed_mps * dt
         dist = float(np.linalg.norm(delta))
         if dist > reach:
             delta *= reach / dist
         start = self._hand_ref
         self._hand_ref = start + delta
-        twist = np.concatenate([delta / env.control_dt, np.zeros(3)])
+        twist = np.concatenate([delta / dt, np.zeros(3)])
         # walking: a goal ahead of the feet midpoint
         v = a[3:6]
         if np.max(np.abs(v)) > 0.05:
@@ -374,48 +336,48 @@ class TaskLayer(_Layer):
                     tr.set_goal(t, goal)
                     self._goal = goal
         rec = StepRecord()
-        limit = env.bridge.tau_limit
+        limit = sim.bridge.tau_limit
         for k in range(n):
-            tk = float(env.data.time)
+            tk = sim.time
             if self.tracker.pattern is not None:
                 self.tracker.update(tk)
             if self._com_plan is not None:
                 c.com.set_reference(*self._com_plan.sample(tk))
             task.set_reference(pin.SE3(self._hand_rotation, start + (k + 1) / n * delta), twist)
             sol = self.loop.tick()
-            mujoco.mj_step(env.model, env.data)
+            sim.step_physics()
             rec.add(sol.tau / limit, sol)
-            if env.unstable():
+            if sim.unstable():
                 return rec
         self.monitor.step(self.gait_done)
         return rec
 
 
 class TorqueLayer(_Layer):
+    """The action is the torques, held over the env step, and the grasp (module docstring)."""
+
     name = "torque"
 
-    def __init__(self, env: G1LocoManipEnv, ranges: TaskRanges, fsm: FsmConfig) -> None:
-        self.env, self.ranges, self.fsm_config = env, ranges, fsm
-        self.size = env.robot.na + 1
+    def __init__(self, sim: G1Sim, ranges: TaskRanges, fsm: FsmConfig) -> None:
+        self.sim, self.ranges, self.fsm_config = sim, ranges, fsm
+        self.size = sim.robot.na + 1
 
     def reset(self) -> None:
-        self.monitor = _Monitor(self.env, self.fsm_config)
+        self.monitor = _Monitor(self.sim, self.fsm_config)
         self.monitor.step(gait_done=None)
 
     def run(self, a: NDArray[np.float64], n: int) -> StepRecord:
-        env = self.env
-        if a[-1] > 0 and not env.grasp_active:
-            state = env.bridge.state(env.data)
-            env.robot.update(state.q, state.v)
-            if _grasp_gate_ok(env, self.monitor.fsm, self.ranges.grasp_gate_m):
-                env.set_grasp(True)
-        elif a[-1] <= 0 and env.grasp_active:
-            env.set_grasp(False)
-        tau = a[:-1] * env.bridge.tau_limit
-        env.bridge.write_torques(env.data, tau)
-        mujoco.mj_step(env.model, env.data, nstep=n)
+        sim = self.sim
+        if a[-1] > 0 and not sim.grasp_active:
+            sim.read_state()
+            if at_grasp_pose(sim, self.fsm_config, self.ranges.grasp_gate_m):
+                sim.set_grasp(True)
+        elif a[-1] <= 0 and sim.grasp_active:
+            sim.set_grasp(False)
+        sim.bridge.write_torques(sim.data, a[:-1] * sim.bridge.tau_limit)
+        sim.step_physics(n)
         rec = StepRecord()
         rec.effort, rec.ticks = float(np.mean(a[:-1] ** 2)), n
-        if not env.unstable():
+        if not sim.unstable():
             self.monitor.step(gait_done=None)  # no gait in this mode: walks end when the robot stands still
         return rec

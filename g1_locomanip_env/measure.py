@@ -1,4 +1,7 @@
-"""Measurements on the simulated robot that need MuJoCo's contact data: the ZMP and the support polygon."""
+"""Measurements on the simulator (privileged: they read MuJoCo's contacts and the object's true pose): foot contacts
+and the ZMP, the object's contact with a surface and its weight, the task's geometry, and what the state machine
+needs each tick. Each reads the :class:`~g1_locomanip_env.sim.G1Sim` at its present state; those that use the
+robot model expect it updated there (:meth:`G1Sim.read_state`)."""
 
 from __future__ import annotations
 
@@ -6,11 +9,21 @@ import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
+from controllers.expert import FsmInputs, TaskGeometry
+from controllers.frames import feet_midpoint, pelvis_frame
 from controllers.gait.support import convex_hull, signed_distance
 from controllers.robot_description import FEET, contact_frame_names
-from g1_locomanip_env.scene import SceneHandles
+from controllers.robot_model import PAYLOAD_HAND
+from g1_locomanip_env.sim import G1Sim
 
-__all__ = ["FootContactReading", "read_foot_contacts"]
+__all__ = [
+    "FootContactReading",
+    "measure_fsm_inputs",
+    "object_surface_force",
+    "object_weight_n",
+    "read_foot_contacts",
+    "task_geometry",
+]
 
 
 class FootContactReading:
@@ -41,7 +54,9 @@ class FootContactReading:
         return signed_distance(self.zmp, self.polygon)
 
 
-def read_foot_contacts(model: mujoco.MjModel, data: mujoco.MjData, handles: SceneHandles) -> FootContactReading:
+def read_foot_contacts(sim: G1Sim) -> FootContactReading:
+    """The feet's contacts with the floor now, from MuJoCo's contact forces."""
+    model, data, handles = sim.model, sim.data, sim.handles
     foot_of = {g: i for i, geoms in enumerate(handles.foot_geoms) for g in geoms}
     force = np.zeros(6)
     total, moment = 0.0, np.zeros(2)
@@ -69,3 +84,59 @@ def read_foot_contacts(model: mujoco.MjModel, data: mujoco.MjData, handles: Scen
     polygon = convex_hull(np.array(corners)) if corners else np.zeros((0, 2))
     zmp = moment / total if total > 0 else None
     return FootContactReading(zmp, polygon, total, (touching[0], touching[1]), (per_foot[0], per_foot[1]))
+
+
+def object_surface_force(sim: G1Sim, surface_geom: int) -> float:
+    """Normal force (N) between the object and ``surface_geom`` this instant."""
+    m, d, obj = sim.model, sim.data, sim.handles.object_geom
+    if d.ncon == 0:
+        return 0.0
+    g = d.contact.geom  # (ncon, 2)
+    pair = ((g[:, 0] == obj) & (g[:, 1] == surface_geom)) | ((g[:, 0] == surface_geom) & (g[:, 1] == obj))
+    force, total = np.zeros(6), 0.0
+    for i in np.flatnonzero(pair):
+        mujoco.mj_contactForce(m, d, int(i), force)
+        total += max(force[0], 0.0)
+    return total
+
+
+def object_weight_n(sim: G1Sim, *, believed: bool = False) -> float:
+    """The object's weight (N): its simulated one, or (``believed``) the one the controllers are told of."""
+    mass = sim.believed_object_mass_kg if believed else sim.object_mass_kg
+    return mass * float(np.linalg.norm(sim.model.opt.gravity))
+
+
+def task_geometry(sim: G1Sim) -> TaskGeometry:
+    """The episode's geometry from the simulator (privileged): object pose and size, target, surface heights."""
+    scene, data, h = sim.scene, sim.data, sim.handles
+    return TaskGeometry(
+        object_position=tuple(float(v) for v in data.xpos[h.object_body]),
+        object_half_size=tuple(float(v) for v in scene.object_half_size_m),
+        place_target_xy=tuple(float(v) for v in scene.place_target_xy_m),
+        place_surface_z=float(scene.place_table.height_m),
+        pick_surface_z=float(scene.pick_table.height_m),
+    )
+
+
+def measure_fsm_inputs(sim: G1Sim, *, gait_done: bool) -> FsmInputs:
+    """What the state machine needs, measured now (``sim.robot`` updated at the present state). The object counts
+    as on the target surface when that surface carries a fifth of the weight the controllers believe it has."""
+    robot = sim.robot
+    hand_fid = robot.frame_id(PAYLOAD_HAND)
+    hand = robot.placement(hand_fid)
+    hand_speed = float(np.linalg.norm(robot.jacobian_lwa(hand_fid)[:3] @ robot.v))
+    on_surface = object_surface_force(sim, sim.handles.place_table_top) >= 0.2 * object_weight_n(sim, believed=True)
+    return FsmInputs(
+        t=sim.time,
+        hand_position=hand.translation.copy(),
+        hand_rotation=hand.rotation.copy(),
+        hand_speed_mps=hand_speed,
+        com_speed_mps=float(np.linalg.norm(robot.data.vcom[0])),
+        robot_pose=feet_midpoint(robot),
+        walk_frame=pelvis_frame(robot),
+        gait_done=bool(gait_done),
+        weld_engaged=sim.grasp_active,
+        object_position=sim.data.xpos[sim.handles.object_body].copy(),
+        object_on_target_surface=bool(on_surface),
+        fallen=sim.fallen(),
+    )

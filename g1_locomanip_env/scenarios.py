@@ -1,6 +1,7 @@
 """Closed-loop scenarios of the whole-body controller on the simulated G1, returning JSON-ready results.
 
-Each ``run_*`` builds a fresh env, runs the QP every 2 ms and returns a dict with the shared keys
+Each ``run_*`` builds a fresh :class:`~g1_locomanip_env.sim.G1Sim`, runs the QP every 2 ms and returns a dict with
+the shared keys
 (``scenario, seed, success, fell, sim_time_s, wall_time_s, control_hz, solver, qp, eom_residual_max,
 friction_violation_max_n, torque_limit_violation_max_nm``) and a per-scenario ``metrics`` block.
 """
@@ -18,16 +19,19 @@ import pinocchio as pin
 from numpy.typing import ArrayLike
 
 from controllers.expert import Phase
-from controllers.gait import GaitConfig, Pose2D, midpoint
+from controllers.frames import feet_midpoint
+from controllers.gait import GaitConfig
 from controllers.ik import whole_body_ik
 from controllers.locomotion import GaitTracker, sole_pose4
 from controllers.qp import QPConfig
 from controllers.robot_description import HANDS
 from controllers.trajectory import QuinticSegment, SO3Path
 from controllers.wbc import WbcConfig, WholeBodyController
-from g1_locomanip_env.config import SceneConfig
-from g1_locomanip_env.env import G1LocoManipEnv
+from g1_locomanip_env.config import SceneConfig, SceneRandomization, TaskCriteria, episode_scene
+from g1_locomanip_env.expert import LocoManipExpert
 from g1_locomanip_env.measure import read_foot_contacts
+from g1_locomanip_env.sim import G1Sim
+from g1_locomanip_env.status import task_status
 from g1_locomanip_env.wbc_loop import WbcLoop
 
 __all__ = [
@@ -50,14 +54,15 @@ RECOVERY_TOLERANCE_M = 0.01
 class _Recorder:
     """Collects rendered frames at ``fps`` and writes an mp4."""
 
-    def __init__(self, env: G1LocoManipEnv, path: Path | None, fps: int = 25) -> None:
-        self.env, self.path, self.frames = env, path, []
-        self.every = max(1, round(1.0 / (fps * env.model.opt.timestep)))
-        self.fps = fps
+    def __init__(self, sim: G1Sim, path: Path | None, fps: int = 25, *, camera: str = "track",
+                 size: tuple[int, int] = (640, 480)) -> None:
+        self.sim, self.path, self.frames = sim, path, []
+        self.every = max(1, round(1.0 / (fps * sim.timestep)))
+        self.fps, self.camera, self.size = fps, camera, size
 
     def maybe_capture(self, tick: int) -> None:
         if self.path is not None and tick % self.every == 0:
-            self.frames.append(self.env.render())
+            self.frames.append(self.sim.render(self.camera, *self.size))
 
     def write(self) -> None:
         if self.path is not None and self.frames:
@@ -68,7 +73,7 @@ class _Recorder:
 
 
 def _closed_loop(
-    env: G1LocoManipEnv,
+    sim: G1Sim,
     loop: WbcLoop,
     recorder: _Recorder,
     n_ticks: int,
@@ -88,14 +93,13 @@ def _closed_loop(
         if after is not None:
             after(k)
         recorder.maybe_capture(k)
-        env.step_physics()
-        if env.fallen():
+        sim.step_physics()
+        if sim.fallen():
             fell = True
             break
     wall = time.perf_counter() - t_wall
     recorder.write()
-    state = env.bridge.state(env.data)
-    loop.controller.robot.update(state.q, state.v)
+    sim.read_state()
     return fell, k + 1, wall
 
 
@@ -118,28 +122,25 @@ def open_floor_scene(distance_m: float = 50.0) -> SceneConfig:
 
 def standing_setup(
     *,
-    seed: int = 0,
     solver: str = "proxsuite",
-    video: Path | None = None,
     config: WbcConfig | None = None,
     scene: SceneConfig | None = None,
-) -> tuple[G1LocoManipEnv, WholeBodyController, WbcLoop]:
-    """Env at the ``stand`` keyframe and a controller holding it: CoM, feet and pelvis at their start, posture =
-    the stand pose, both feet in contact."""
-    env = G1LocoManipEnv(render_mode="rgb_array" if video else None, scene=scene, action_mode="torque")
-    env.reset(seed=seed)
+) -> tuple[G1Sim, WholeBodyController, WbcLoop]:
+    """A sim at the ``stand`` keyframe (the nominal scene, or ``scene``) and a controller holding it: CoM, feet and
+    pelvis at their start, posture = the stand pose, both feet in contact."""
+    sim = G1Sim(scene)
     config = config or WbcConfig()
-    config = replace(config, qp=replace(config.qp, solver=solver), dt=env.model.opt.timestep)
-    controller = WholeBodyController(env.robot, config)
-    controller.hold_current(env.bridge.state(env.data))
-    return env, controller, WbcLoop(env.model, env.data, env.bridge, controller)
+    config = replace(config, qp=replace(config.qp, solver=solver), dt=sim.timestep)
+    controller = WholeBodyController(sim.robot, config)
+    controller.hold_current(sim.read_state())
+    return sim, controller, WbcLoop(sim, controller)
 
 
 def _shared(
     scenario: str,
     seed: int,
     solver: str,
-    env: G1LocoManipEnv,
+    sim: G1Sim,
     loop: WbcLoop,
     wall_s: float,
     success: bool,
@@ -152,9 +153,9 @@ def _shared(
         "seed": seed,
         "success": bool(success),
         "fell": bool(fell),
-        "sim_time_s": float(env.data.time),
+        "sim_time_s": sim.time,
         "wall_time_s": wall_s,
-        "control_hz": 1.0 / env.model.opt.timestep,
+        "control_hz": 1.0 / sim.timestep,
         "solver": solver,
         "qp": stats.summary(),
         "eom_residual_max": stats.eom_residual_max,
@@ -193,9 +194,9 @@ def run_stand(
     if not math.isfinite(push_newtons):
         raise ValueError(f"push_newtons must be finite, got {push_newtons}")
     config = WbcConfig(qp=qp) if qp is not None else None
-    env, controller, loop = standing_setup(seed=seed, solver=solver, video=video, config=config)
-    recorder = _Recorder(env, video)
-    pelvis = env.model.body("pelvis").id
+    sim, controller, loop = standing_setup(solver=solver, config=config)
+    recorder = _Recorder(sim, video)
+    pelvis = sim.pelvis_body
     force = push_newtons * PUSH_DIRECTIONS[push_direction]
     com_ref = controller.com.position_ref.copy()
     feet0 = _feet_positions(controller)
@@ -208,13 +209,13 @@ def run_stand(
     def push(k: int) -> None:
         t = k * dt
         pushing = push_newtons != 0.0 and push_at <= t < push_at + push_seconds
-        env.data.xfrc_applied[pelvis, :3] = force if pushing else 0.0
+        sim.data.xfrc_applied[pelvis, :3] = force if pushing else 0.0
 
     def measure(k: int) -> None:
         com_err[k] = np.linalg.norm(robot.com(robot.q) - com_ref)
         feet_moved[k] = np.linalg.norm(_feet_positions(controller) - feet0, axis=1).max()
 
-    fell, ticks, wall = _closed_loop(env, loop, recorder, n_ticks, before=push, after=measure)
+    fell, ticks, wall = _closed_loop(sim, loop, recorder, n_ticks, before=push, after=measure)
     com_err = com_err[:ticks]
     stepped = bool(feet_moved[:ticks].max() > STEP_TOLERANCE_M)
     if push_newtons != 0.0:
@@ -242,7 +243,7 @@ def run_stand(
         "push_direction": push_direction,
         "com_error_final_m": float(com_err[-1]),
     }
-    return _shared("stand", seed, solver, env, loop, wall, success, fell, metrics)
+    return _shared("stand", seed, solver, sim, loop, wall, success, fell, metrics)
 
 
 def run_reach(
@@ -279,8 +280,8 @@ def run_reach(
             f"need seconds > start_s + reach_seconds, start_s >= 0, reach_seconds > 0; got {seconds}, "
             f"{start_s}, {reach_seconds}"
         )
-    env, controller, loop = standing_setup(seed=seed, solver=solver, video=video)
-    recorder = _Recorder(env, video)
+    sim, controller, loop = standing_setup(solver=solver)
+    recorder = _Recorder(sim, video)
     task = controller.hands[f"{hand}_rubber_hand"]
     controller.set_hand_active(task.frame, True)
     robot = controller.robot
@@ -311,7 +312,7 @@ def run_reach(
     def measure(k: int) -> None:
         com_err[k] = np.linalg.norm(robot.com(robot.q) - controller.com.position_ref)
 
-    fell, ticks, wall = _closed_loop(env, loop, recorder, n_ticks, before=references, after=measure)
+    fell, ticks, wall = _closed_loop(sim, loop, recorder, n_ticks, before=references, after=measure)
     com_err_max = float(com_err[:ticks].max())
     hand_error = float(np.linalg.norm(robot.fk_frame(robot.q, task.frame).translation - target))
     metrics = {
@@ -321,7 +322,7 @@ def run_reach(
         "com_error_max_m": com_err_max,
         "plan_hand_error_m": plan.hand_errors_m[task.frame],
     }
-    return _shared("reach", seed, solver, env, loop, wall, not fell and hand_error < 0.01, fell, metrics)
+    return _shared("reach", seed, solver, sim, loop, wall, not fell and hand_error < 0.01, fell, metrics)
 
 
 WALK_DIRECTIONS = {"forward": (1.0, 0.0), "backward": (-1.0, 0.0), "left": (0.0, 1.0), "right": (0.0, -1.0)}
@@ -356,7 +357,7 @@ def run_walk(
     if distance < 0 or settle_s < 0:
         raise ValueError("distance and settle_s must be >= 0")
     # open floor: a 2 m walk forward would otherwise run into the table 1 m ahead (hands into its top)
-    env, controller, loop = standing_setup(seed=seed, solver=solver, video=video, scene=open_floor_scene())
+    sim, controller, loop = standing_setup(solver=solver, scene=open_floor_scene())
     dt = controller.config.dt  # the control period (one QP per tick)
     gait = gait or GaitConfig(dt=dt)
     if step_length is not None:
@@ -365,9 +366,9 @@ def run_walk(
         field = {"forward": "step_length", "backward": "back_step_length"}.get(direction, "side_step_length")
         gait = replace(gait, footsteps=replace(gait.footsteps, **{field: step_length}))
     tracker = GaitTracker(controller, gait)
-    recorder = _Recorder(env, video)
+    recorder = _Recorder(sim, video)
     robot = controller.robot
-    start = midpoint(*(Pose2D(p[0], p[1], p[3]) for p in (sole_pose4(controller, s) for s in ("left", "right"))))
+    start = feet_midpoint(robot)
     ux, uy = WALK_DIRECTIONS[direction]
     goal = start.compose(distance * ux, distance * uy, math.radians(turn_deg))
     pattern = tracker.start(0.0, goal)
@@ -383,15 +384,15 @@ def run_walk(
     def measure(k: int) -> None:
         com_err[k] = np.linalg.norm(robot.com(robot.q) - com_ref)
         arm_drift[k] = np.linalg.norm(_hands_in_pelvis(robot) - hands0, axis=1).max()
-        reading = read_foot_contacts(env.model, env.data, env.handles)
+        reading = read_foot_contacts(sim)
         if reading.normal_force_n >= 0.5 * weight:
             zmp_margin[k] = reading.margin_m
 
-    fell, ticks, wall = _closed_loop(env, loop, recorder, n_ticks, before=references, after=measure)
+    fell, ticks, wall = _closed_loop(sim, loop, recorder, n_ticks, before=references, after=measure)
     com_err_max, arm_drift = float(np.max(com_err[:ticks])), float(np.max(arm_drift[:ticks]))
     margins = zmp_margin[:ticks][~np.isnan(zmp_margin[:ticks])]
     zmp_margin = float(margins.min()) if margins.size else math.nan
-    end = midpoint(*(Pose2D(p[0], p[1], p[3]) for p in (sole_pose4(controller, s) for s in ("left", "right"))))
+    end = feet_midpoint(robot)
     sample = tracker.pattern.sample((ticks - 1) * dt)
     final_error = float(np.hypot(end.x - goal.x, end.y - goal.y))
     yaw_error = math.degrees(abs(math.atan2(math.sin(end.yaw - goal.yaw), math.cos(end.yaw - goal.yaw))))
@@ -424,7 +425,7 @@ def run_walk(
         and yaw_error < 5.0
         and zmp_margin > 0.0
     )
-    return _shared("walk", seed, solver, env, loop, wall, success, fell, metrics)
+    return _shared("walk", seed, solver, sim, loop, wall, success, fell, metrics)
 
 
 def _hands_in_pelvis(robot) -> np.ndarray:
@@ -441,36 +442,34 @@ def run_capstone(
     video: Path | None = None,
     plots: Path | None = None,
     max_seconds: float = 90.0,
+    criteria: TaskCriteria | None = None,
 ) -> dict:
     """The loco-manipulation task end to end under the scripted expert (state machine + gait + QP): walk to the
     table, reach, grasp (weld), lift, carry to the place table, place, release, step back.
 
     The scene is drawn from ``seed`` (:class:`~g1_locomanip_env.config.SceneRandomization`; seed 0, or
-    ``nominal``, is the nominal scene), ``object_mass`` (kg) overrides its mass. ``success``: the object rests
-    on the place table within 5 cm of the target, the state machine is DONE, nothing dropped, no fall.
+    ``nominal``, is the nominal scene), ``object_mass`` (kg) overrides its mass. The run ends when the state machine
+    is DONE or FAILED, at a fall, or after ``max_seconds``; ``success`` is the task status's at the end
+    (:func:`~g1_locomanip_env.status.task_status`: placed after a lift, the robot stepped back, nothing dropped, no
+    fall), measured every 20 ms like the env's.
     """
-    from g1_locomanip_env.expert import LocoManipExpert, object_surface_force
-
     if object_mass is not None and not (math.isfinite(object_mass) and object_mass > 0):
         raise ValueError(f"object_mass must be finite and > 0 kg, got {object_mass}")
     if not (math.isfinite(max_seconds) and max_seconds > 0):
         raise ValueError(f"max_seconds must be finite and > 0, got {max_seconds}")
-    env = G1LocoManipEnv(
-        render_mode="rgb_array" if video else None,
-        action_mode="torque",  # the expert below writes the torques itself, tick by tick
-        randomize_scene=not nominal,
-        camera="capstone",
-        width=768,
-        height=576,  # multiples of 16: the video encoder takes them as they are
-    )
-    env.reset(seed=seed, options=None if object_mass is None else {"object_mass_kg": object_mass})
-    expert = LocoManipExpert(env, solver=solver)
-    recorder = _Recorder(env, video)
-    robot, dt = env.robot, env.model.opt.timestep
+    criteria = criteria or TaskCriteria()
+    scene, _ = episode_scene(SceneConfig(), seed, randomization=None if nominal else SceneRandomization(),
+                             object_mass_kg=object_mass)
+    sim = G1Sim(scene)
+    expert = LocoManipExpert(sim, solver=solver)
+    # multiples of 16: the video encoder takes them as they are
+    recorder = _Recorder(sim, video, camera="capstone", size=(768, 576))
+    robot, dt = sim.robot, sim.timestep
     n_ticks = round(max_seconds / dt)
+    status_every = round(0.02 / dt)  # the task status at the env's 50 Hz
     log = _CapstoneLog(n_ticks) if plots is not None else None  # traces only for the plots
-    obj = env.handles.object_body
-    z0 = float(env.data.xpos[obj, 2])
+    obj = sim.handles.object_body
+    status = task_status(sim, criteria, expert.fsm_config)
     lift, drift = 0.0, 0.0
     hands0: np.ndarray | None = None
     fell = False
@@ -480,21 +479,23 @@ def run_capstone(
         sol = expert.tick()
         cmd = expert.command
         # metrics of this tick
-        if env.grasp_active:
-            lift = max(lift, float(env.data.xpos[obj, 2]) - z0)
+        if sim.grasp_active:
+            lift = max(lift, float(sim.data.xpos[obj, 2]) - status.object_start_z_m)
         # arm drift: hands relative to the pelvis while walking, against their value once the hand's own motion
         # (to the ready pose) is over: what the arms hold while the legs walk
-        if cmd.walking and (cmd.hand is None or expert.fsm.path_done(float(env.data.time))):
+        if cmd.walking and (cmd.hand is None or expert.fsm.path_done(sim.time)):
             rel = _hands_in_pelvis(robot)
             hands0 = rel if hands0 is None else hands0
             drift = max(drift, float(np.linalg.norm(rel - hands0, axis=1).max()))
         else:
             hands0 = None
+        if k % status_every == 0:
+            status = task_status(sim, criteria, expert.fsm_config, status)
         if log is not None:
-            log.record(k, env, expert, sol)
+            log.record(k, sim, expert, sol)
         recorder.maybe_capture(k)
-        env.step_physics()
-        if env.fallen():
+        sim.step_physics()
+        if sim.fallen():
             fell = True
             expert.tick()  # lets the state machine see the fall
             break
@@ -502,44 +503,39 @@ def run_capstone(
             break
     wall = time.perf_counter() - t_wall
     recorder.write()
+    sim.read_state()
+    status = task_status(sim, criteria, expert.fsm_config, status)
     fsm = expert.fsm
-    target = np.array(env.scene_config.place_target_xy_m)
-    obj_pos = env.data.xpos[obj].copy()
-    placement_error = float(np.linalg.norm(obj_pos[:2] - target))
-    surface = env.scene_config.place_table
-    resting = object_surface_force(env, env.handles.place_table_top) >= 0.5 * expert.object_weight_n
-    on_target_table = bool(resting and not env.grasp_active)
-    released = fsm.phase in (Phase.RELEASE, Phase.RETREAT, Phase.DONE)
-    dropped = fsm.failure_reason is not None and "dropped" in fsm.failure_reason
-    dropped = dropped or (released and not env.grasp_active and not on_target_table)
-    done = fsm.phase is Phase.DONE
-    if not done and fsm.failure_reason is None:
-        fsm_reason = f"episode limit of {max_seconds:.0f} s reached in {fsm.phase.name}"
+    if status.success:
+        reason = None
+    elif fsm.failure_reason is not None:
+        reason = fsm.failure_reason
+    elif fsm.phase is not Phase.DONE:
+        reason = f"episode limit of {max_seconds:.0f} s reached in {fsm.phase.name}"
     else:
-        fsm_reason = fsm.failure_reason
-    success = done and not fell and not dropped and on_target_table and placement_error < 0.05
-    if done and not success:
-        fsm_reason = "object not on the target surface within 5 cm" if not dropped else "object dropped"
+        reason = status.unmet()
     metrics = {
         "phases": [{"name": name, "t_enter": t} for name, t in fsm.history],
-        "failure_reason": None if success else fsm_reason,
+        "failure_reason": reason,
         "object_lift_height_m": lift,
-        "object_dropped": bool(dropped),
-        "placement_error_m": placement_error,
+        "object_dropped": status.dropped,
+        "placement_error_m": status.placement_error_m,
         "hand_reach_error_m": fsm.grasp_error_m,
         "arm_drift_max_m": drift,
         "steps_taken": expert.steps_taken,
-        "object_mass_kg": float(env.model.body_mass[obj]),
+        "object_mass_kg": sim.object_mass_kg,
         "grasp_com_shift_m": None if expert.grasp_com_shift_m is None else expert.grasp_com_shift_m.tolist(),
-        "object_final_position_m": obj_pos.tolist(),
-        "place_surface_z_m": float(surface.height_m),
-        "real_time_factor": float(env.data.time) / wall if wall > 0 else None,
+        "object_final_position_m": status.object_position.tolist(),
+        "place_surface_z_m": float(sim.scene.place_table.height_m),
+        "stage": status.stage,
+        "retreat_m": status.retreat_m,
+        "real_time_factor": sim.time / wall if wall > 0 else None,
     }
     if plots is not None:
         from g1_locomanip_env.plots import write_capstone_plots
 
         write_capstone_plots(log.trim(k + 1), fsm.history, Path(plots))
-    return _shared("capstone", seed, solver, env, expert.loop, wall, success, fell, metrics)
+    return _shared("capstone", seed, solver, sim, expert.loop, wall, status.success, fell, metrics)
 
 
 class _CapstoneLog:
@@ -554,17 +550,17 @@ class _CapstoneLog:
         self.phase = np.zeros(n, dtype=int)
         self.fz = np.full((n, 2), np.nan)  # measured normal force per foot (N)
 
-    def record(self, k: int, env: G1LocoManipEnv, expert, sol) -> None:
+    def record(self, k: int, sim: G1Sim, expert: LocoManipExpert, sol) -> None:
         robot, c = expert.robot, expert.controller
-        self.t[k] = env.data.time
+        self.t[k] = sim.time
         self.com[k] = robot.com(robot.q)
         self.com_ref[k] = c.com.position_ref
-        reading = read_foot_contacts(env.model, env.data, env.handles)
+        reading = read_foot_contacts(sim)
         if reading.zmp is not None:
             self.zmp[k] = reading.zmp
         pattern = expert.tracker.pattern
         if expert.command.walking and pattern is not None:
-            self.zmp_ref[k] = pattern.sample(float(env.data.time)).zmp_ref
+            self.zmp_ref[k] = pattern.sample(sim.time).zmp_ref
         else:
             self.zmp_ref[k] = c.com.position_ref[:2]  # standing: the ZMP under the CoM target
         hand_task = c.hands["left_rubber_hand"]

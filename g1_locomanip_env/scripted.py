@@ -20,19 +20,22 @@ import gymnasium as gym
 import numpy as np
 from numpy.typing import NDArray
 
+from g1_locomanip_env.env import G1LocoManipEnv
+from g1_locomanip_env.expert import LocoManipExpert
+
 __all__ = ["ScriptedExpert"]
 
 
 class ScriptedExpert:
-    def __init__(self, env: gym.Env) -> None:
-        from g1_locomanip_env.env import G1LocoManipEnv
+    """The scripted expert as a policy of ``env`` (a ``G1LocoManip`` env, wrapped or not); see the module docstring."""
 
+    def __init__(self, env: gym.Env) -> None:
         base = env.unwrapped
         if not isinstance(base, G1LocoManipEnv):
             raise ValueError(f"ScriptedExpert needs a G1LocoManip env, got {type(base).__name__}")
         self.env = base
-        self._torque_expert = None
-        self._episode_of = None
+        self._torque_expert: LocoManipExpert | None = None
+        self._episode = -1  # the sim's reset count the torque-mode expert belongs to
 
     def act(self, obs: NDArray[np.float32] | None = None, info: dict[str, Any] | None = None) -> NDArray[np.float32]:
         env = self.env
@@ -44,13 +47,10 @@ class ScriptedExpert:
         return self._torque_action()
 
     def _torque_action(self) -> NDArray[np.float32]:
-        from g1_locomanip_env.expert import LocoManipExpert
-
-        env = self.env
-        if self._torque_expert is None or self._episode_of is not env.layer.monitor:
-            # a new episode (the env's observing state machine is new on every reset)
-            self._torque_expert = LocoManipExpert(env, fsm_config=env.fsm_config)
-            self._episode_of = env.layer.monitor
+        sim = self.env.sim
+        if self._torque_expert is None or self._episode != sim.reset_count:  # a new episode
+            self._torque_expert = LocoManipExpert(sim, fsm_config=self.env.fsm_config)
+            self._episode = sim.reset_count
         sol = self._torque_expert.tick()
-        grasp = 1.0 if env.grasp_active else -1.0
-        return np.concatenate([sol.tau / env.bridge.tau_limit, [grasp]]).astype(np.float32)
+        grasp = 1.0 if sim.grasp_active else -1.0
+        return np.concatenate([sol.tau / sim.bridge.tau_limit, [grasp]]).astype(np.float32)

@@ -1,47 +1,42 @@
 """The control loop on the simulator: every physics step (2 ms) one whole-body-controller tick, then ``mj_step``.
 
-Tick = state read (bridge) -> Pinocchio update -> tasks -> QP build and solve -> ``ctrl`` write; it is timed as a
-whole for the diagnostics. The MuJoCo timestep equals the controller's ``dt``: one QP per physics step, with the
-torque held over it (zero-order hold).
+Tick = state read (:meth:`G1Sim.read_state`: bridge + Pinocchio update, once per physics step) -> tasks -> QP build
+and solve -> ``ctrl`` write; it is timed as a whole for the diagnostics. The MuJoCo timestep equals the
+controller's ``dt``: one QP per physics step, with the torque held over it (zero-order hold).
 """
 
 from __future__ import annotations
 
 import time
 
-import mujoco
-
 from controllers.diagnostics import QPStats
 from controllers.qp import WbcSolution
 from controllers.state import RobotState
 from controllers.wbc import WholeBodyController
-from g1_locomanip_env.bridge import MujocoPinocchioBridge
+from g1_locomanip_env.sim import G1Sim
 
 __all__ = ["WbcLoop"]
 
 
 class WbcLoop:
-    def __init__(
-        self, model: mujoco.MjModel, data: mujoco.MjData, bridge: MujocoPinocchioBridge, controller: WholeBodyController
-    ) -> None:
-        if abs(model.opt.timestep - controller.config.dt) > 1e-12:
-            raise ValueError(
-                f"MuJoCo timestep {model.opt.timestep} s must equal the controller dt {controller.config.dt} s"
-            )
-        self.model, self.data, self.bridge, self.controller = model, data, bridge, controller
+    def __init__(self, sim: G1Sim, controller: WholeBodyController) -> None:
+        if controller.robot is not sim.robot:
+            raise ValueError("the controller must run on the sim's robot model (WholeBodyController(sim.robot, ...))")
+        if abs(sim.timestep - controller.config.dt) > 1e-12:
+            raise ValueError(f"MuJoCo timestep {sim.timestep} s must equal the controller dt {controller.config.dt} s")
+        self.sim, self.controller = sim, controller
         self.stats = QPStats()
         self.last: WbcSolution | None = None
 
     def tick(self, state: RobotState | None = None, *, read_ms: float = 0.0) -> WbcSolution:
         """One controller tick: read the state, solve, write the torques (not stepping the physics). A caller that
-        has read ``state`` from this data and updated the controller's model at it passes it in, with the time
+        has read ``state`` already (:meth:`G1Sim.read_state`, the model updated at it) passes it in, with the time
         that took (``read_ms``, added to the recorded tick time so a tick always spans state read to ctrl)."""
         t0 = time.perf_counter()
         if state is None:
-            sol = self.controller.compute(self.bridge.state(self.data))
-        else:
-            sol = self.controller.compute(state, model_updated=True)
-        self.bridge.write_torques(self.data, sol.tau)
+            state = self.sim.read_state()
+        sol = self.controller.compute(state, model_updated=True)
+        self.sim.bridge.write_torques(self.sim.data, sol.tau)
         self.stats.record(sol, (time.perf_counter() - t0) * 1e3 + read_ms)
         self.last = sol
         return sol
@@ -49,5 +44,5 @@ class WbcLoop:
     def step(self) -> WbcSolution:
         """Tick, then advance the physics by one timestep."""
         sol = self.tick()
-        mujoco.mj_step(self.model, self.data)
+        self.sim.step_physics()
         return sol

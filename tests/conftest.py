@@ -1,9 +1,35 @@
+"""Shared fixtures. The robot-model fixtures need neither MuJoCo nor Gymnasium (controller tests use only them); the
+simulator fixture imports MuJoCo when a test asks for it.
+
+Tests marked ``slow`` (long closed-loop rollouts) are deselected by default, so that ``pytest -q`` stays quick;
+``pytest --run-slow`` runs everything (CI does).
+"""
+
+import os
+
 import numpy as np
+import pinocchio as pin
 import pytest
 
-import g1_locomanip_env  # noqa: F401  (registers the env, sets MUJOCO_GL)
-from controllers import G1WholeBodyModel
-from g1_locomanip_env import G1LocoManipEnv
+from controllers.robot_description import FEET, STAND_POSE, contact_frame_names
+from controllers.robot_model import G1WholeBodyModel
+
+# Off-screen rendering needs its OpenGL backend chosen before MuJoCo is first imported (as the package does).
+if "MUJOCO_GL" not in os.environ and not os.environ.get("DISPLAY"):
+    os.environ["MUJOCO_GL"] = "egl"
+
+
+def pytest_addoption(parser):
+    parser.addoption("--run-slow", action="store_true", default=False, help="also run the tests marked slow")
+
+
+def pytest_collection_modifyitems(config, items):
+    if config.getoption("--run-slow"):
+        return
+    slow = [item for item in items if "slow" in item.keywords]
+    if slow:
+        config.hook.pytest_deselected(items=slow)
+        items[:] = [item for item in items if "slow" not in item.keywords]
 
 
 @pytest.fixture(scope="session")
@@ -12,10 +38,26 @@ def robot() -> G1WholeBodyModel:
 
 
 @pytest.fixture(scope="session")
-def env() -> G1LocoManipEnv:
-    env = G1LocoManipEnv(action_mode="torque")
-    yield env
-    env.close()
+def sim():
+    """One simulator for the tests that only read it or reset it first (import of MuJoCo deferred to here)."""
+    from g1_locomanip_env.sim import G1Sim
+
+    sim = G1Sim()
+    yield sim
+    sim.close()
+
+
+def standing_state(robot: G1WholeBodyModel) -> tuple[np.ndarray, np.ndarray]:
+    """The nominal standing configuration at rest, in Pinocchio alone: the joints of ``STAND_POSE``, the pelvis
+    upright above the origin at the height that puts the lowest sole contact point on the floor (z = 0)."""
+    q = robot.neutral()
+    for name, angle in STAND_POSE.items():
+        q[robot.model.joints[robot.model.getJointId(name)].idx_q] = angle
+    model, data = robot.model, robot.model.createData()
+    pin.framesForwardKinematics(model, data, q)
+    lowest = min(data.oMf[model.getFrameId(n)].translation[2] for f in FEET for n in contact_frame_names(f))
+    q[2] -= lowest
+    return q, np.zeros(robot.nv)
 
 
 def random_state(robot: G1WholeBodyModel, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:

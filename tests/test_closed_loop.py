@@ -49,7 +49,7 @@ def test_bad_scenario_arguments():
 
 
 def test_whole_body_ik_reaches_and_keeps_feet():
-    env, ctrl, _ = standing_setup()
+    _, ctrl, _ = standing_setup()
     robot = ctrl.robot
     q0 = robot.q.copy()
     feet0 = [robot.fk_frame(q0, f).translation for f in ("left_sole", "right_sole")]

@@ -5,13 +5,24 @@ import pickle
 import warnings
 
 import gymnasium as gym
-import mujoco
 import numpy as np
 import pytest
 
-from g1_locomanip_env import ACTION_MODES, ENV_ID, G1LocoManipEnv, Perturbation, ScriptedExpert
+from controllers.frames import from_frame, pelvis_frame
+from g1_locomanip_env import (
+    ACTION_MODES,
+    ENV_ID,
+    G1LocoManipEnv,
+    G1Sim,
+    Perturbation,
+    SceneConfig,
+    SceneRandomization,
+    ScriptedExpert,
+)
 from g1_locomanip_env.expert import LocoManipExpert
 from g1_locomanip_env.layers import RESIDUAL_ACTIONS, TASK_ACTIONS
+from g1_locomanip_env.pushes import PelvisPushes
+from g1_locomanip_env.rewards import progress
 
 SIZES = {"residual": len(RESIDUAL_ACTIONS), "task": len(TASK_ACTIONS), "torque": 24}
 
@@ -52,7 +63,7 @@ def test_default_mode_is_residual_at_50_hz():
 def _rollout(mode, actions, seed=3, **kwargs):
     env = G1LocoManipEnv(action_mode=mode, randomize_scene=True, **kwargs)
     obs, info = env.reset(seed=seed)
-    env.progress_at_reset = dict(env._episode["progress"])
+    env.progress_at_reset = progress(env.status, env.reward_config)
     obs_list, rewards, infos = [obs], [], [info]
     for a in actions:
         obs, reward, terminated, truncated, info = env.step(a)
@@ -94,7 +105,7 @@ def test_reward_is_the_sum_of_its_terms_and_info_is_plain(mode):
             assert isinstance(value, (bool, int, float, str, np.ndarray)), (key, type(value))
         assert info["expert_action"].shape == (len(TASK_ACTIONS),) and info["expert_action"].dtype == np.float32
     # stage terms are changes of progress: they add up to the progress made (approach, from the start pose)
-    env_progress = env._episode["progress"]
+    env_progress = progress(env.status, env.reward_config)
     total_approach = sum(i["reward_approach"] for i in infos[1:])
     start = env.progress_at_reset["approach"]
     assert total_approach == pytest.approx(env.reward_config.approach * (env_progress["approach"] - start), abs=1e-12)
@@ -115,21 +126,20 @@ def test_qp_timing_on_request():
 
 
 def test_zero_residual_is_the_expert_exactly():
-    """The residual env with zero actions against the expert ticked by hand on a raw (torque-mode) env."""
+    """The residual env with zero actions against the expert ticked by hand on a bare simulator of the same scene."""
     n_steps = 60  # 1.2 s: idle, then the walk starts (gait, hand to the ready pose)
     env = G1LocoManipEnv(action_mode="residual", randomize_scene=True)
     env.reset(seed=5)
     for _ in range(n_steps):
         env.step(np.zeros(len(RESIDUAL_ACTIONS), dtype=np.float32))
-    raw = G1LocoManipEnv(action_mode="torque", randomize_scene=True)
-    raw.reset(seed=5)
-    expert = LocoManipExpert(raw)
-    for _ in range(n_steps * raw.n_substeps):
+    sim = G1Sim(SceneRandomization().sample(SceneConfig(), 5))
+    expert = LocoManipExpert(sim)
+    for _ in range(n_steps * env.n_substeps):
         expert.tick()
-        mujoco.mj_step(raw.model, raw.data)
+        sim.step_physics()
     assert env.phase.name == expert.phase.name == "WALK_TO_TABLE"
-    np.testing.assert_array_equal(env.data.qpos, raw.data.qpos)
-    np.testing.assert_array_equal(env.data.qvel, raw.data.qvel)
+    np.testing.assert_array_equal(env.data.qpos, sim.data.qpos)
+    np.testing.assert_array_equal(env.data.qvel, sim.data.qvel)
 
 
 def test_residuals_move_the_references():
@@ -174,7 +184,7 @@ def test_grasp_far_from_the_object_is_ignored():
     a[6] = 1.0
     for _ in range(5):
         env.step(a)
-    assert not env.grasp_active
+    assert not env.sim.grasp_active
 
 
 def test_task_mode_hand_goes_to_the_commanded_point():
@@ -186,13 +196,10 @@ def test_task_mode_hand_goes_to_the_commanded_point():
     a[0:3] = ranges.hand_action(target_rel)
     for _ in range(100):  # 2 s
         obs, *_ = env.step(a)
-    from g1_locomanip_env.expert import pelvis_frame
-    from g1_locomanip_env.layers import _from_walk
-
     hand = env.robot.placement(env.robot.frame_id("left_rubber_hand")).translation
-    target = _from_walk(pelvis_frame(env.robot), target_rel)
+    target = from_frame(pelvis_frame(env.robot), target_rel)
     assert np.linalg.norm(hand - target) < 0.02
-    assert not env.fallen()
+    assert not env.sim.fallen()
 
 
 def test_scripted_expert_actions_are_in_the_action_space():
@@ -209,27 +216,29 @@ def test_scripted_expert_actions_are_in_the_action_space():
 
 
 def test_pushes_only_while_the_object_is_held():
-    env = G1LocoManipEnv(action_mode="torque", perturbation=Perturbation(push_n=50.0, push_every_s=0.1, push_s=0.05))
-    env.reset(seed=0)
-    pelvis = env.model.body("pelvis").id
+    sim = G1Sim()
+    pushes = PelvisPushes(Perturbation(push_n=50.0, push_every_s=0.1, push_s=0.05))
+    pushes.reset(np.random.default_rng(0))
+    pelvis = sim.pelvis_body
     for _ in range(10):
-        env._apply_push()
-        assert not env.data.xfrc_applied[pelvis].any()
-        env.step_physics(10)
-    env.data.eq_active[env.handles.grasp_weld] = True  # held: pushes start within push_every_s
+        pushes.apply(sim)
+        assert not sim.data.xfrc_applied[pelvis].any()
+        sim.step_physics(10)
+    sim.data.eq_active[sim.handles.grasp_weld] = True  # held: pushes start within push_every_s
     forces = []
     for _ in range(20):
-        env._apply_push()
-        forces.append(np.linalg.norm(env.data.xfrc_applied[pelvis, :3]))
-        env.step_physics(10)
+        pushes.apply(sim)
+        forces.append(np.linalg.norm(sim.data.xfrc_applied[pelvis, :3]))
+        sim.step_physics(10)
     assert max(forces) == pytest.approx(50.0) and min(forces) == 0.0
-    assert env.data.xfrc_applied[pelvis, 2] == 0.0
+    assert sim.data.xfrc_applied[pelvis, 2] == 0.0
 
 
 def test_perturbation_changes_the_scene():
     env = G1LocoManipEnv(action_mode="torque", perturbation=Perturbation(object_mass_kg=2.0, friction_scale=0.5))
     env.reset(seed=0)
-    assert env.model.body_mass[env.handles.object_body] == pytest.approx(2.0)
+    assert env.sim.object_mass_kg == pytest.approx(2.0)
+    assert env.sim.believed_object_mass_kg == pytest.approx(SceneConfig().object_mass_kg)  # not told
     assert env.scene_config.floor_friction == pytest.approx(0.5)
     with pytest.raises(ValueError, match="friction_scale"):
         Perturbation(friction_scale=0.0)
@@ -263,19 +272,35 @@ def test_sb3_subproc_vec_env_steps():
 
 
 @pytest.mark.slow
-def test_residual_mode_zero_action_succeeds_on_the_nominal_scene():
+def test_nominal_capstone_end_to_end():
+    """The whole task on the nominal scene, once: the env in residual mode with zero actions (the expert) until it
+    ends, with the expert's own account of it (state machine, reach, lift, QP health) and the env's (status,
+    termination, return)."""
     env = gym.make(ENV_ID)
     obs, info = env.reset(seed=0)
-    ret = 0.0
+    ret, lift = 0.0, 0.0
+    sim = env.unwrapped.sim
     for _ in range(3000):
         obs, reward, terminated, truncated, info = env.step(np.zeros(len(RESIDUAL_ACTIONS), np.float32))
         ret += reward
+        status = env.unwrapped.status
+        lift = max(lift, status.lift_m)
         if terminated or truncated:
             break
     assert terminated and info["success"] and not info["fallen"] and not info["dropped"]
-    assert info["placement_error_m"] < 0.05 and info["qp_failures_total"] == 0
+    assert info["placement_error_m"] < 0.05 and info["qp_failures_total"] == 0 and info["stage"] == 3
+    assert status.placed and status.stepped_back and status.retreat_m >= 0.4 and not sim.grasp_active
     # every stage's progress (weights 1 + 1 + 2 + 2 + 4) + the success bonus 10, less a little effort
     assert 19.0 < ret < 20.0, ret
+    expert = env.unwrapped.layer.expert
+    phases = [name for name, _ in expert.fsm.history]
+    assert phases[:10] == ["IDLE", "WALK_TO_TABLE", "STOP_AND_STABILIZE", "REACH", "GRASP", "LIFT",
+                           "WALK_WITH_OBJECT", "STOP_AND_STABILIZE_2", "PLACE", "RELEASE"]
+    assert expert.fsm.grasp_error_m < 0.01 and lift >= 0.08 and expert.steps_taken >= 4 + 4
+    assert expert.grasp_com_shift_m[0] > 0.0  # the payload moved the CoM target forward (held in front)
+    stats = expert.loop.stats
+    assert stats.failures == 0 and stats.eom_residual_max < 1e-6
+    assert stats.friction_violation_max_n < 1e-6 and stats.torque_limit_violation_max_nm < 1e-6
 
 
 def test_unseeded_resets_draw_new_scenes_reproducibly():

@@ -1,5 +1,6 @@
 """The capstone's state machine (pure: driven here by a kinematic stand-in for the robot), its hand paths, the
-payload in the Pinocchio model, scene randomisation, and one nominal capstone end to end on MuJoCo."""
+payload in the Pinocchio model and the grasp, scene randomisation. (The nominal capstone end to end, through the
+env: tests/test_env_modes.py.)"""
 
 import math
 import subprocess
@@ -212,12 +213,11 @@ def test_numpy_so3_matches_pinocchio():
 
 
 # ---------------------------------------------------------------------- payload
-def test_payload_is_part_of_the_dynamics(env):
+def test_payload_is_part_of_the_dynamics(robot):
     from controllers.robot_model import PAYLOAD_FRAME
+    from tests.conftest import standing_state
 
-    robot = env.robot
-    env.reset(seed=0)
-    q, v = env.pinocchio_state()
+    q, v = standing_state(robot)
     robot.update(q, v)
     com0, mass0 = robot.com(q).copy(), robot.total_mass
     offset, m = np.array([0.05, -0.01, -0.1]), 0.8
@@ -242,41 +242,36 @@ def test_payload_is_part_of_the_dynamics(env):
     assert robot.total_mass == mass0 and robot.payload_mass == 0.0
 
 
-def test_grasp_moves_the_com_target_to_the_combined_com(env):
-    """Engaging the weld: the CoM task's target becomes the robot + object CoM at that instant (no jump)."""
+def test_grasp_moves_the_com_target_to_the_combined_com(sim):
+    """Engaging the weld: the CoM task's target becomes the robot + object CoM at that instant (no jump); the
+    payload is the object's MuJoCo mass and inertia; releasing takes it out again."""
     from g1_locomanip_env.expert import LocoManipExpert
 
-    env.reset(seed=0)
-    expert = LocoManipExpert(env)
-    robot = env.robot
-    q, v = env.pinocchio_state()
-    robot.update(q, v)
-    before = robot.com(q).copy()
-    mass = float(env.model.body_mass[env.handles.object_body])
-    p_obj = env.data.xipos[env.handles.object_body].copy()
+    sim.reset()
+    expert = LocoManipExpert(sim)
+    robot = sim.robot
+    sim.read_state()
+    before = robot.com(robot.q).copy()
+    mass = sim.object_mass_kg
+    p_obj = sim.data.xipos[sim.handles.object_body].copy()
     try:
-        expert._engage(t=0.0)
+        expert._switch_grasp(True, t=0.0)
+        assert robot.payload_mass == pytest.approx(mass)
         shift = mass * (p_obj - before) / (robot.total_mass)  # total_mass now includes the object
         np.testing.assert_allclose(expert.grasp_com_shift_m, shift, atol=1e-9)
-        start, *_ = expert._com_plan.segment.sample(0.0)
+        start, *_ = expert._com_plan.sample(0.0)
         np.testing.assert_allclose(start, before + shift, atol=1e-9)
-        assert env.grasp_active
+        assert sim.grasp_active
     finally:
-        expert._release(t=0.0)
-    assert not env.grasp_active and robot.payload_mass == 0.0
+        expert._switch_grasp(False, t=0.0)
+    assert not sim.grasp_active and robot.payload_mass == 0.0
 
 
-def test_weld_disables_hand_object_contact_while_held(env):
-    env.reset(seed=0)
-    obj = env.handles.object_geom
-    before = int(env.model.geom_conaffinity[obj])
-    env.set_grasp(True)
-    assert env.model.geom_conaffinity[obj] == 0
-    env.set_grasp(False)
-    assert env.model.geom_conaffinity[obj] == before
-    env.set_grasp(True)
-    env.reset(seed=0)
-    assert env.model.geom_conaffinity[obj] == before and not env.grasp_active
+def test_expert_runs_on_a_sim_only():
+    from g1_locomanip_env.expert import LocoManipExpert
+
+    with pytest.raises(ValueError, match="G1Sim"):
+        LocoManipExpert(object())
 
 
 # ---------------------------------------------------------------------- randomisation
@@ -295,43 +290,3 @@ def test_scene_randomisation_is_seeded_and_bounded():
         assert abs(s.place_target_xy_m[1] - base.place_target_xy_m[1]) <= rnd.target_xy_m
         assert abs(s.floor_friction / base.floor_friction - 1) <= rnd.friction_rel
     assert rnd.sample(base, 3, object_mass_kg=0.9).object_mass_kg == 0.9
-
-
-def test_env_reset_applies_the_seeded_scene():
-    from g1_locomanip_env.config import SceneConfig, SceneRandomization
-    from g1_locomanip_env.env import G1LocoManipEnv
-
-    env = G1LocoManipEnv(randomize_scene=True, action_mode="torque")
-    env.reset(seed=5)
-    expected = SceneRandomization().sample(SceneConfig(), 5)
-    assert env.scene_config == expected
-    assert env.model.body_mass[env.handles.object_body] == pytest.approx(expected.object_mass_kg)
-    np.testing.assert_allclose(env.data.xpos[env.handles.object_body][:2], expected.object_xy_m, atol=1e-9)
-    env.reset(seed=0)
-    assert env.scene_config == SceneConfig()
-    env.reset(seed=0, options={"object_mass_kg": 0.9})
-    assert env.model.body_mass[env.handles.object_body] == pytest.approx(0.9)
-    with pytest.raises(ValueError, match="object_mass_kg"):
-        env.reset(options={"object_mass_kg": -1.0})
-    with pytest.raises(ValueError, match="unknown reset options"):
-        env.reset(options={"gravity": 0.0})
-    env.close()
-
-
-# ---------------------------------------------------------------------- end to end
-def test_nominal_capstone_end_to_end():
-    from g1_locomanip_env.scenarios import run_capstone
-
-    r = run_capstone(seed=0)
-    m = r["metrics"]
-    assert r["success"], m["failure_reason"]
-    assert [p["name"] for p in m["phases"]][-1] == "DONE"
-    assert m["placement_error_m"] < 0.05 and not m["object_dropped"] and not r["fell"]
-    assert m["hand_reach_error_m"] < 0.01
-    assert m["object_lift_height_m"] >= 0.08
-    assert m["steps_taken"] >= 4 + 4
-    assert r["qp"]["failures"] == 0
-    assert r["eom_residual_max"] < 1e-6 and r["torque_limit_violation_max_nm"] < 1e-6
-    assert r["friction_violation_max_n"] < 1e-6
-    # the payload moved the CoM target forward (the object is held in front) by ~ m d / (M + m)
-    assert m["grasp_com_shift_m"][0] > 0.0

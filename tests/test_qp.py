@@ -1,5 +1,8 @@
 """The whole-body QP: physics of its solution at rest, contact switching, backends, the fallback path."""
 
+import subprocess
+import sys
+
 import numpy as np
 import pytest
 
@@ -8,16 +11,17 @@ from controllers.qp import QPConfig
 from controllers.solvers import RawSolution
 from controllers.state import RobotState
 from controllers.wbc import WbcConfig, WholeBodyController
+from tests.conftest import standing_state
 
 
 @pytest.fixture()
-def standing(env):
-    """Controller holding the stand keyframe (zero velocity)."""
-    env.reset(seed=0)
-    state = env.bridge.state(env.data)
-    ctrl = WholeBodyController(env.robot, WbcConfig())
+def standing(robot):
+    """Controller holding the nominal standing configuration at rest (Pinocchio only, no simulator)."""
+    q, v = standing_state(robot)
+    state = RobotState(q=q, v=v)
+    ctrl = WholeBodyController(robot, WbcConfig())
     ctrl.hold_current(state)
-    return ctrl, RobotState(q=state.q, v=np.zeros_like(state.v))
+    return ctrl, state
 
 
 def _check_physics(ctrl, sol, state):
@@ -108,10 +112,10 @@ def test_cop_margin_is_validated():
         ContactConfig(cop_margin_m=-0.001)
 
 
-def test_osqp_agrees_with_proxsuite(standing, env):
+def test_osqp_agrees_with_proxsuite(standing):
     ctrl, state = standing
     sol_prox = ctrl.compute(state)
-    osqp_ctrl = WholeBodyController(env.robot, WbcConfig(qp=QPConfig(solver="osqp")))
+    osqp_ctrl = WholeBodyController(ctrl.robot, WbcConfig(qp=QPConfig(solver="osqp")))
     osqp_ctrl.hold_current(state)
     sol_osqp = osqp_ctrl.compute(state)
     assert sol_osqp.fallback is None
@@ -207,12 +211,14 @@ def test_friction_pyramid_is_inside_the_cone():
 
 def test_proxsuite_runs_single_threaded_in_its_baseline_build():
     """Its OpenMP threads, and its AVX2 / AVX-512 kernels, make results differ in the last bits from run to run
-    (see solvers.py)."""
-    import proxsuite  # noqa: I001  (after controllers.solvers, which chose the build)
-
-    from controllers.solvers import PROXSUITE_BASELINE_BUILD, ProxsuiteSolver
-
-    solver = ProxsuiteSolver(4, 1, 1)
-    assert solver.single_threaded and proxsuite.proxqp.omp_get_max_threads() == 1
-    assert solver.baseline_build and proxsuite._submodule.__name__ == PROXSUITE_BASELINE_BUILD
-    assert solver.reproducible
+    (see solvers.py); the solver's constructor chooses both, and importing the solver modules chooses nothing."""
+    code = (
+        "import sys, controllers.solvers, controllers.qp, controllers.wbc; loaded = 'proxsuite' in sys.modules;"
+        "from controllers.solvers import PROXSUITE_BASELINE_BUILD, ProxsuiteSolver;"
+        "s = ProxsuiteSolver(4, 1, 1); import proxsuite;"
+        "print(loaded, s.setup.single_threaded, proxsuite.proxqp.omp_get_max_threads(),"
+        "      s.setup.baseline_build, proxsuite._submodule.__name__ == PROXSUITE_BASELINE_BUILD, s.reproducible)"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.split() == ["False", "True", "1", "True", "True", "True"]

@@ -8,6 +8,7 @@ from controllers.expert.state_machine import (
     LocoManipStateMachine,
     Phase,
     TaskGeometry,
+    grasp_point,
 )
 
 __all__ = [
@@ -18,4 +19,5 @@ __all__ = [
     "LocoManipStateMachine",
     "Phase",
     "TaskGeometry",
+    "grasp_point",
 ]

@@ -38,8 +38,9 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
+from controllers.frames import rz, to_frame
 from controllers.gait.footsteps import Pose2D
 from controllers.trajectory import SE3Segment
 
@@ -51,6 +52,7 @@ __all__ = [
     "LocoManipStateMachine",
     "Phase",
     "TaskGeometry",
+    "grasp_point",
 ]
 
 
@@ -258,9 +260,9 @@ class LocoManipStateMachine:
         return Pose2D(g.place_target_xy[0] - c.standoff_m, g.place_target_xy[1] - c.lateral_m, 0.0)
 
     def grasp_position(self) -> NDArray[np.float64]:
-        g, c = self.geometry, self.config
-        x, y, _ = g.object_position
-        return np.array([x + c.grasp_xy_m[0], y + c.grasp_xy_m[1], g.object_top_z + c.grasp_height_m])
+        """Where the hand frame grasps the object as it lay at the start (:func:`grasp_point`)."""
+        g = self.geometry
+        return grasp_point(g.object_position, g.object_half_size, self.config)
 
     def ready_position(self) -> NDArray[np.float64]:
         """The ready pose in the walking frame."""
@@ -286,7 +288,7 @@ class LocoManipStateMachine:
         if not self._started:
             self._started, self.t_enter = True, x.t
             self.history[0] = (Phase.IDLE.name, x.t)
-            self._rest_rel = _to_frame(x.walk_frame, np.asarray(x.hand_position, dtype=float))
+            self._rest_rel = to_frame(x.walk_frame, np.asarray(x.hand_position, dtype=float))
         if self.phase not in (Phase.DONE, Phase.FAILED):
             self._check_failures(x)
         if self.phase not in (Phase.DONE, Phase.FAILED):
@@ -340,7 +342,7 @@ class LocoManipStateMachine:
         R = self._hold_R if self._hold_R is not None else np.asarray(x.hand_rotation, dtype=float)
         p = np.asarray(x.object_position if point == "object" else x.hand_position, dtype=float)
         if frame == "walk":
-            p, R = _to_frame(x.walk_frame, p), _rz(x.walk_frame.yaw).T @ R
+            p, R = to_frame(x.walk_frame, p), rz(x.walk_frame.yaw).T @ R
         segments = []
         for target, duration in waypoints:
             segments.append(SE3Segment(p, R, target, R, duration))
@@ -389,7 +391,7 @@ class LocoManipStateMachine:
             lifted = x.object_position[2] - g.object_position[2] >= c.lift_check_m
             if lifted and self.path_done(x.t) and x.hand_speed_mps < c.hand_settled_speed_mps:
                 # carry: the hand keeps its pose relative to the walking frame
-                here = _to_frame(x.walk_frame, self._path.end)
+                here = to_frame(x.walk_frame, self._path.end)
                 self._plan(x, [(here, 0.2)], frame="walk", point="object")
                 self._walk(self.place_stance())
                 self._enter(P.WALK_WITH_OBJECT, x.t)
@@ -462,12 +464,12 @@ class LocoManipStateMachine:
         return HandCommand(p, cmd.rotation, v, zero, zero, zero, point="object")
 
 
-def _rz(yaw: float) -> NDArray[np.float64]:
-    c, s = math.cos(yaw), math.sin(yaw)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
-
-def _to_frame(pose: Pose2D, p: NDArray[np.float64]) -> NDArray[np.float64]:
-    """World point ``p`` in the planar frame ``pose`` (xy rotated and shifted; z kept)."""
-    dx, dy, _ = pose.relative(Pose2D(p[0], p[1], pose.yaw))
-    return np.array([dx, dy, p[2]])
+def grasp_point(
+    object_position: ArrayLike, object_half_size: ArrayLike, config: FsmConfig
+) -> NDArray[np.float64]:
+    """The grasp pose's position: the hand frame ``config.grasp_height_m`` above the top of the object centred at
+    ``object_position`` (world), offset ``config.grasp_xy_m`` in x and y (the hand's box centred over it)."""
+    x, y, z = object_position
+    top = z + object_half_size[2]
+    return np.array([x + config.grasp_xy_m[0], y + config.grasp_xy_m[1], top + config.grasp_height_m])

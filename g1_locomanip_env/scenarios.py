@@ -1,9 +1,9 @@
 """Closed-loop scenarios of the whole-body controller on the simulated G1, returning JSON-ready results.
 
 Each ``run_*`` builds a fresh :class:`~g1_locomanip_env.sim.G1Sim`, runs the QP every 2 ms and returns a dict with
-the shared keys
-(``scenario, seed, success, fell, sim_time_s, wall_time_s, control_hz, solver, qp, eom_residual_max,
-friction_violation_max_n, torque_limit_violation_max_nm``) and a per-scenario ``metrics`` block.
+the shared keys (``scenario, seed, success, fell, sim_time_s, wall_time_s, control_hz, solver, qp,
+pinocchio_passes_per_tick, eom_residual_max, friction_violation_max_n, torque_limit_violation_max_nm``) and a
+per-scenario ``metrics`` block.
 """
 
 from __future__ import annotations
@@ -158,6 +158,7 @@ def _shared(
         "control_hz": 1.0 / sim.timestep,
         "solver": solver,
         "qp": stats.summary(),
+        "pinocchio_passes_per_tick": loop.pinocchio_passes_per_tick,
         "eom_residual_max": stats.eom_residual_max,
         "friction_violation_max_n": stats.friction_violation_max_n,
         "torque_limit_violation_max_nm": stats.torque_limit_violation_max_nm,

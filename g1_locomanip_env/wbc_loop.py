@@ -27,6 +27,14 @@ class WbcLoop:
         self.sim, self.controller = sim, controller
         self.stats = QPStats()
         self.last: WbcSolution | None = None
+        self._passes0 = sim.robot.update_count
+
+    @property
+    def pinocchio_passes_per_tick(self) -> float:
+        """Pinocchio passes (robot model updates, by anyone) per tick since this loop was made: 1 when every
+        consumer of a physics step shares its state read; planners' passes (IK plans, payload changes) add a
+        little."""
+        return (self.sim.robot.update_count - self._passes0) / max(self.stats.ticks, 1)
 
     def tick(self, state: RobotState | None = None, *, read_ms: float = 0.0) -> WbcSolution:
         """One controller tick: read the state, solve, write the torques (not stepping the physics). A caller that

@@ -22,6 +22,7 @@ def test_stands_two_seconds():
     assert r["metrics"]["com_error_max_m"] < 0.005
     assert r["control_hz"] == pytest.approx(500.0)
     assert r["qp"]["ticks"] == 1000
+    assert 1.0 <= r["pinocchio_passes_per_tick"] <= 1.002  # one state read per tick (and one at the end)
 
 
 def test_reaches_within_a_centimetre():

@@ -1,0 +1,258 @@
+"""The command-line vocabulary every script shares: argparse types that validate one flag, and the flag groups of
+the perturbation and of the residual action's scales.
+
+Every type is built for its flag, so that its error names the flag and what it allows::
+
+    parser.add_argument("--episodes", type=positive_int("--episodes"), default=10)
+    # --episodes 0  ->  "argument --episodes: --episodes must be a positive integer (1, 2, ...), got '0'"
+
+* numbers: :func:`positive_int`, :func:`non_negative_int`, :func:`positive_float`, :func:`non_negative_float`,
+  :func:`finite_float`;
+* :func:`seed_list` (``1-40``, ``0,3,7-9``), :func:`dataset_id` (a Minari id ``[namespace/]name-vN``);
+* :func:`argtype`: any ``str -> value`` function raising ``ValueError`` as such a type (argparse itself hides the
+  message of a ``ValueError``);
+* flag groups: :func:`add_perturbation_args` / :func:`perturbation_from_args` (``--perturb`` presets,
+  :data:`PERTURB_PRESETS`, and the :class:`~g1_locomanip_env.Perturbation` flags), :func:`add_residual_args` /
+  :func:`residual_scales_from_args` (:class:`~g1_locomanip_env.ResidualScales`), and :func:`perturbation_dict`
+  (a perturbation as JSON);
+* :func:`write_json`: a script's ``--json`` output.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from collections.abc import Callable
+from dataclasses import fields
+from pathlib import Path
+from typing import Any, TypeVar
+
+from g1_locomanip_env.config import Perturbation
+from g1_locomanip_env.layers import ResidualScales
+
+__all__ = [
+    "PERTURB_PRESETS",
+    "add_perturbation_args",
+    "add_residual_args",
+    "argtype",
+    "dataset_id",
+    "finite_float",
+    "non_negative_float",
+    "non_negative_int",
+    "perturbation_dict",
+    "perturbation_from_args",
+    "positive_float",
+    "positive_int",
+    "residual_scales_from_args",
+    "seed_list",
+    "write_json",
+]
+
+T = TypeVar("T")
+
+
+# ---------------------------------------------------------------------------------------------------- types
+def argtype(parse: Callable[[str], T], flag: str) -> Callable[[str], T]:
+    """``parse`` as an argparse type for ``flag``: its ``ValueError`` becomes the message ``"{flag}: {error}"``."""
+
+    def convert(text: str) -> T:
+        try:
+            return parse(text)
+        except ValueError as exc:
+            raise argparse.ArgumentTypeError(f"{flag}: {exc}") from None
+
+    convert.__name__ = getattr(parse, "__name__", "value")
+    return convert
+
+
+def _integer(flag: str, low: int, allowed: str) -> Callable[[str], int]:
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            value = None
+        if value is None or value < low:
+            raise argparse.ArgumentTypeError(f"{flag} must be {allowed}, got {text!r}")
+        return value
+
+    parse.__name__ = "int"
+    return parse
+
+
+def positive_int(flag: str) -> Callable[[str], int]:
+    """An integer >= 1 (``"{flag} must be a positive integer (1, 2, ...)"``)."""
+    return _integer(flag, 1, "a positive integer (1, 2, ...)")
+
+
+def non_negative_int(flag: str) -> Callable[[str], int]:
+    """An integer >= 0 (``"{flag} must be a non-negative integer (0, 1, ...)"``)."""
+    return _integer(flag, 0, "a non-negative integer (0, 1, ...)")
+
+
+def _real(flag: str, accept: Callable[[float], bool], allowed: str) -> Callable[[str], float]:
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            value = math.nan
+        if not (math.isfinite(value) and accept(value)):
+            raise argparse.ArgumentTypeError(f"{flag} must be {allowed}, got {text!r}")
+        return value
+
+    parse.__name__ = "float"
+    return parse
+
+
+def positive_float(flag: str) -> Callable[[str], float]:
+    """A finite number > 0."""
+    return _real(flag, lambda v: v > 0, "a finite number > 0")
+
+
+def non_negative_float(flag: str) -> Callable[[str], float]:
+    """A finite number >= 0."""
+    return _real(flag, lambda v: v >= 0, "a finite number >= 0")
+
+
+def finite_float(flag: str) -> Callable[[str], float]:
+    """Any finite number."""
+    return _real(flag, lambda v: True, "a finite number")
+
+
+def seed_list(flag: str = "--seeds") -> Callable[[str], list[int]]:
+    """Non-negative seeds as a comma-separated list of seeds and inclusive ranges: ``1-40``, ``0,3,7-9``."""
+
+    def parse(text: str) -> list[int]:
+        seeds: list[int] = []
+        try:
+            for part in (p.strip() for p in text.split(",")):
+                if not part:
+                    continue
+                lo, sep, hi = part.partition("-")
+                first = int(lo)
+                last = int(hi) if sep else first
+                if first < 0 or last < first:
+                    raise ValueError(part)
+                seeds.extend(range(first, last + 1))
+        except ValueError:
+            seeds = []
+        if not seeds:
+            raise argparse.ArgumentTypeError(
+                f"{flag} must be non-negative seeds and ranges LOW-HIGH (LOW <= HIGH), comma-separated, "
+                f"e.g. 1-40 or 0,3,7-9; got {text!r}")
+        return seeds
+
+    parse.__name__ = "seeds"
+    return parse
+
+
+def dataset_id(flag: str = "--dataset-id", *, example: str = "g1/locomanip-expert-v0") -> Callable[[str], str]:
+    """A Minari dataset id, ``[namespace/]name-vN`` (checked by Minari's own parser, imported on first use)."""
+
+    def parse(text: str) -> str:
+        from minari.dataset.minari_dataset import parse_dataset_id
+
+        try:
+            parse_dataset_id(text)
+        except (ValueError, TypeError):
+            raise argparse.ArgumentTypeError(
+                f"{flag} must look like [namespace/]name-vN (e.g. {example}), got {text!r}") from None
+        return text
+
+    parse.__name__ = "dataset id"
+    return parse
+
+
+# ---------------------------------------------------------------------------------------------------- perturbation
+#: ``--perturb`` presets: the perturbed tasks by name (field -> value of :class:`Perturbation`).
+PERTURB_PRESETS: dict[str, dict[str, float]] = {
+    "heavy": {"object_mass_kg": 1.2},  # the README's residual-RL task: the expert's lift times out in ~half
+    "push": {"push_n": 30.0},
+    "slippery": {"friction_scale": 0.5},
+}
+
+_NO_PERTURBATION = Perturbation()
+
+
+def _presets(text: str) -> list[str]:
+    names = [n.strip() for n in text.split(",") if n.strip()]
+    if not names or any(n not in PERTURB_PRESETS for n in names):
+        raise argparse.ArgumentTypeError(
+            f"--perturb must be one or more of {', '.join(PERTURB_PRESETS)} (comma-separated), got {text!r}")
+    return names
+
+
+def add_perturbation_args(parser: argparse.ArgumentParser) -> None:
+    """The :class:`Perturbation` flags (defaults: no perturbation); read them with :func:`perturbation_from_args`."""
+    d = _NO_PERTURBATION
+    group = parser.add_argument_group("perturbation (applied on every reset, on top of the episode's scene)")
+    presets = ", ".join(f"{k} {v}" for k, v in PERTURB_PRESETS.items())
+    group.add_argument("--perturb", type=_presets, default=[], metavar="NAME[,NAME]",
+                       help=f"named perturbations, combined: {presets}; the flags below override them")
+    group.add_argument("--object-mass", type=positive_float("--object-mass"), default=None, metavar="KG",
+                       help="object mass in kg, replacing the scene's (default: the scene's, 0.5 kg nominal)")
+    group.add_argument("--push-newtons", type=non_negative_float("--push-newtons"), default=d.push_n, metavar="N",
+                       help="horizontal pushes on the pelvis while the object is held, this strong "
+                            f"(default {d.push_n:g}: none)")
+    group.add_argument("--push-every", type=positive_float("--push-every"), default=d.push_every_s, metavar="S",
+                       help=f"seconds between pushes (default {d.push_every_s:g})")
+    group.add_argument("--push-seconds", type=positive_float("--push-seconds"), default=d.push_s, metavar="S",
+                       help=f"duration of each push (default {d.push_s:g})")
+    group.add_argument("--push-direction", type=finite_float("--push-direction"), default=None, metavar="DEG",
+                       help="push direction, world yaw in degrees (default: drawn per push from the reset seed)")
+    group.add_argument("--friction-scale", type=positive_float("--friction-scale"), default=d.friction_scale,
+                       metavar="K", help="scale floor, table and object friction (default 1)")
+
+
+def perturbation_from_args(args: argparse.Namespace) -> Perturbation:
+    """The :class:`Perturbation` of the flags added by :func:`add_perturbation_args` (presets of ``--perturb``
+    first, then every flag not left at its default)."""
+    values: dict[str, Any] = {}
+    for name in getattr(args, "perturb", []):
+        values.update(PERTURB_PRESETS[name])
+    flags = {
+        "object_mass_kg": args.object_mass,
+        "push_n": float(args.push_newtons),
+        "push_s": float(args.push_seconds),
+        "push_every_s": float(args.push_every),
+        "push_direction_deg": args.push_direction,
+        "friction_scale": float(args.friction_scale),
+    }
+    for field_name, value in flags.items():
+        if value != getattr(_NO_PERTURBATION, field_name):
+            values[field_name] = value
+    return Perturbation(**values)
+
+
+def perturbation_dict(p: Perturbation) -> dict[str, Any]:
+    """JSON-ready fields of a :class:`Perturbation`."""
+    return {f.name: getattr(p, f.name) for f in fields(p)}
+
+
+# ---------------------------------------------------------------------------------------------------- residual scales
+def add_residual_args(parser: argparse.ArgumentParser) -> None:
+    """Flags of the residual action's scales (:class:`ResidualScales`: what an action of 1 means; 0 switches a
+    part of the residual off). A trained policy is evaluated with the scales it was trained with."""
+    d = ResidualScales()
+    group = parser.add_argument_group("residual action scales (residual mode)")
+    group.add_argument("--residual-hand-m", type=non_negative_float("--residual-hand-m"), default=d.hand_m,
+                       metavar="M", help=f"hand target shift per unit action (default {d.hand_m})")
+    group.add_argument("--residual-com-m", type=non_negative_float("--residual-com-m"), default=d.com_m,
+                       metavar="M", help=f"CoM target shift per unit action (default {d.com_m})")
+    group.add_argument("--residual-walk-mps", type=non_negative_float("--residual-walk-mps"), default=d.walk_mps,
+                       metavar="MPS", help=f"walking goal speed per unit action (default {d.walk_mps})")
+    group.add_argument("--residual-turn-rps", type=non_negative_float("--residual-turn-rps"), default=d.turn_rps,
+                       metavar="RPS", help=f"walking goal turn rate per unit action (default {d.turn_rps})")
+
+
+def residual_scales_from_args(args: argparse.Namespace) -> ResidualScales:
+    """The :class:`ResidualScales` of the flags added by :func:`add_residual_args`."""
+    return ResidualScales(hand_m=args.residual_hand_m, com_m=args.residual_com_m, walk_mps=args.residual_walk_mps,
+                          turn_rps=args.residual_turn_rps)
+
+
+# ---------------------------------------------------------------------------------------------------- output
+def write_json(path: Path, payload: Any) -> None:
+    """A script's ``--json`` output: ``payload`` as indented JSON at ``path`` (its directory created)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(payload, indent=2))

@@ -1,0 +1,219 @@
+"""The policies :func:`~g1_locomanip_env.rollout.rollout` runs, named by a picklable :class:`PolicySpec`.
+
+    spec = policy_spec("expert")                       # or "zero", "random", or a model zip / run directory
+    policy = make_policy(spec)                         # reset(env, seed), act(obs, info)
+
+* ``expert``: :class:`~g1_locomanip_env.ScriptedExpert` (in residual mode the zero residual: the env runs the
+  expert itself);
+* ``zero``: the zero action (in task mode: the hand commanded to the centre of its box, no walking, no grasp);
+* ``random``: uniform actions in [-1, 1], from a generator seeded by the episode's seed;
+* ``model``: a stable-baselines3 model saved by ``scripts/train_residual.py`` (``model.zip``, a checkpoint
+  ``*_N_steps.zip``, or the run directory holding ``model.zip``), PPO or SAC (:func:`detect_algo` reads it from
+  the zip), acting deterministically on observations normalised by the ``VecNormalize`` statistics saved next to
+  it (:func:`vecnormalize_for`), as in training.
+
+torch and stable-baselines3 are imported only when a model is loaded.
+"""
+
+from __future__ import annotations
+
+import json
+import pickle
+import zipfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from numpy.typing import NDArray
+
+from g1_locomanip_env.rollout import Policy
+
+__all__ = [
+    "ALGOS",
+    "BUILTIN_POLICIES",
+    "PolicySpec",
+    "detect_algo",
+    "load_model",
+    "load_vecnormalize",
+    "make_policy",
+    "model_spec",
+    "policy_spec",
+    "resolve_policy",
+    "vecnormalize_for",
+]
+
+BUILTIN_POLICIES = ("expert", "zero", "random")
+ALGOS = ("ppo", "sac")
+_KINDS = (*BUILTIN_POLICIES, "model")
+#: the env's action size in each action mode and its observation size, which a model must match
+_ACTION_SIZE = {"residual": 9, "task": 7, "torque": 24}
+_OBS_SIZE = 88
+
+
+@dataclass(frozen=True, kw_only=True)
+class PolicySpec:
+    """A policy by name (picklable: what a worker process is sent). ``kind`` is one of ``expert``, ``zero``,
+    ``random``, ``model``; a model has its zip ``path``, ``algo`` (``ppo`` / ``sac``) and the ``vecnormalize``
+    statistics file (or None: observations are not normalised)."""
+
+    kind: str
+    path: str | None = None
+    algo: str | None = None
+    vecnormalize: str | None = None
+
+    def __post_init__(self) -> None:
+        if self.kind not in _KINDS:
+            raise ValueError(f"PolicySpec.kind must be one of {list(_KINDS)}, got {self.kind!r}")
+        if self.kind == "model":
+            if self.path is None or self.algo not in ALGOS:
+                raise ValueError(f"a model PolicySpec needs a path and an algo in {list(ALGOS)}, got path "
+                                 f"{self.path!r}, algo {self.algo!r}")
+        elif (self.path, self.algo, self.vecnormalize) != (None, None, None):
+            raise ValueError(f"a {self.kind!r} PolicySpec takes no path, algo or vecnormalize")
+
+
+# ---------------------------------------------------------------------------------------------------- the policies
+class _Expert:
+    def reset(self, env: gym.Env, seed: int) -> None:
+        from g1_locomanip_env.scripted import ScriptedExpert
+
+        self._expert = ScriptedExpert(env)
+
+    def act(self, obs: NDArray[np.float32], info: dict[str, Any]) -> NDArray[np.float32]:
+        return self._expert.act(obs, info)
+
+
+class _Zero:
+    def reset(self, env: gym.Env, seed: int) -> None:
+        self._shape = env.action_space.shape
+
+    def act(self, obs: NDArray[np.float32], info: dict[str, Any]) -> NDArray[np.float32]:
+        return np.zeros(self._shape, dtype=np.float32)
+
+
+class _Random:
+    def reset(self, env: gym.Env, seed: int) -> None:
+        self._shape = env.action_space.shape
+        self._rng = np.random.default_rng(seed)
+
+    def act(self, obs: NDArray[np.float32], info: dict[str, Any]) -> NDArray[np.float32]:
+        return self._rng.uniform(-1.0, 1.0, self._shape).astype(np.float32)
+
+
+class _Model:
+    """A stable-baselines3 model, deterministic, on normalised observations (``VecNormalize``, frozen)."""
+
+    def __init__(self, spec: PolicySpec) -> None:
+        self.model = load_model(spec.path, spec.algo)
+        self.vn = load_vecnormalize(spec.vecnormalize)
+
+    def reset(self, env: gym.Env, seed: int) -> None:
+        pass
+
+    def act(self, obs: NDArray[np.float32], info: dict[str, Any]) -> NDArray[np.float32]:
+        if self.vn is not None:
+            obs = self.vn.normalize_obs(obs)
+        action, _ = self.model.predict(obs, deterministic=True)
+        return np.asarray(action, dtype=np.float32)
+
+
+def make_policy(spec: PolicySpec) -> Policy:
+    """The policy of ``spec`` (a model is loaded here: keep the policy to act in many episodes)."""
+    if spec.kind == "model":
+        return _Model(spec)
+    return {"expert": _Expert, "zero": _Zero, "random": _Random}[spec.kind]()
+
+
+# ---------------------------------------------------------------------------------------------------- models
+def resolve_policy(text: str) -> str:
+    """``expert`` / ``zero`` / ``random``, or the path of the model zip ``text`` names: the zip itself, ``text``
+    + ``.zip``, or ``text/model.zip``. ``ValueError`` if it is none of them."""
+    if text in BUILTIN_POLICIES:
+        return text
+    path = Path(text)
+    for candidate in (path, path.with_name(path.name + ".zip"), path / "model.zip"):
+        if candidate.is_file() and candidate.suffix == ".zip":
+            return str(candidate)
+    raise ValueError(
+        f"{text!r} is neither one of {', '.join(BUILTIN_POLICIES)} nor a model zip (or a directory holding model.zip)"
+    )
+
+
+def vecnormalize_for(model_path: str | Path) -> Path | None:
+    """The ``VecNormalize`` statistics saved next to a model: ``vecnormalize.pkl`` beside ``model.zip``, or
+    ``<prefix>_vecnormalize_<N>_steps.pkl`` beside a ``CheckpointCallback`` checkpoint ``<prefix>_<N>_steps.zip``."""
+    path = Path(model_path)
+    stem = path.stem
+    candidates = []
+    if stem.endswith("_steps"):
+        prefix, _, rest = stem[: -len("_steps")].rpartition("_")
+        if prefix and rest.isdigit():
+            candidates.append(path.with_name(f"{prefix}_vecnormalize_{rest}_steps.pkl"))
+    candidates.append(path.with_name("vecnormalize.pkl"))
+    return next((c for c in candidates if c.is_file()), None)
+
+
+def detect_algo(model_path: str | Path) -> str:
+    """``"ppo"`` or ``"sac"`` from a stable-baselines3 zip (its policy class and hyperparameters)."""
+    try:
+        with zipfile.ZipFile(model_path) as zf:
+            data = json.loads(zf.read("data"))
+    except (OSError, KeyError, zipfile.BadZipFile, json.JSONDecodeError) as exc:
+        raise ValueError(f"{model_path}: not a stable-baselines3 model zip ({exc})") from exc
+    module = str(data.get("policy_class", {}).get("__module__", ""))
+    if ".sac." in module or "ent_coef_optimizer" in data or "target_entropy" in data:
+        return "sac"
+    if ".ppo." in module or "n_steps" in data or "clip_range" in data:
+        return "ppo"
+    raise ValueError(f"{model_path}: cannot tell PPO from SAC (policy class {module!r}); pass --algo")
+
+
+def load_model(model_path: str | Path, algo: str) -> Any:
+    """The stable-baselines3 ``PPO`` / ``SAC`` model saved at ``model_path``, on the CPU (torch: one thread)."""
+    import torch
+    from stable_baselines3 import PPO, SAC
+
+    if algo not in ALGOS:
+        raise ValueError(f"algo must be one of {list(ALGOS)}, got {algo!r}")
+    torch.set_num_threads(1)
+    return {"ppo": PPO, "sac": SAC}[algo].load(model_path, device="cpu")
+
+
+def load_vecnormalize(path: str | Path | None) -> Any:
+    """The saved ``VecNormalize`` (without its venv), frozen: only ``normalize_obs`` is used. None: None."""
+    if path is None:
+        return None
+    with open(path, "rb") as f:
+        vn = pickle.load(f)
+    vn.training = False
+    vn.norm_reward = False
+    return vn
+
+
+def model_spec(path: str, action_mode: str, algo: str = "auto") -> PolicySpec:
+    """The :class:`PolicySpec` of the model zip ``path``, checked: it loads (``algo`` ``"auto"``: read from the
+    zip) and acts in ``action_mode``'s action space from the env's observations. ``ValueError`` otherwise."""
+    if action_mode not in _ACTION_SIZE:
+        raise ValueError(f"action_mode must be one of {list(_ACTION_SIZE)}, got {action_mode!r}")
+    try:
+        algo = detect_algo(path) if algo == "auto" else algo
+        model = load_model(path, algo)
+    except (ValueError, KeyError, RuntimeError, zipfile.BadZipFile) as exc:
+        raise ValueError(f"cannot load it ({exc})") from exc
+    expected = _ACTION_SIZE[action_mode]
+    if model.action_space.shape != (expected,) or model.observation_space.shape != (_OBS_SIZE,):
+        raise ValueError(f"the model acts in {model.action_space.shape} from {model.observation_space.shape}; "
+                         f"the env in {action_mode!r} mode needs ({expected},) from ({_OBS_SIZE},) "
+                         "(see --action-mode)")
+    vn = vecnormalize_for(path)
+    return PolicySpec(kind="model", path=path, algo=algo, vecnormalize=str(vn) if vn else None)
+
+
+def policy_spec(name: str, action_mode: str = "residual", algo: str = "auto") -> PolicySpec:
+    """The :class:`PolicySpec` of a name :func:`resolve_policy` accepts (a model is loaded and checked)."""
+    name = resolve_policy(name)
+    if name in BUILTIN_POLICIES:
+        return PolicySpec(kind=name)
+    return model_spec(name, action_mode, algo)

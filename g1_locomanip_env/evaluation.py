@@ -1,0 +1,240 @@
+"""Evaluation of policies over the same randomised scenes: episodes on the runner, summary blocks with a Wilson
+interval, the comparison table and the success plot.
+
+    specs = {"expert": PolicySpec(kind="expert"), "ppo": policy_spec("out/residual_ppo")}
+    episodes = evaluate(specs, seeds=range(100, 120), config=EvalConfig(action_mode="residual"), workers=2)
+    blocks = [summarize(label, spec, episodes[label]) for label, spec in specs.items()]
+    print(format_table(blocks))
+
+Episode ``seed`` of every policy is ``reset(seed=seed)`` with scene randomisation (seed 0 is the nominal scene;
+training draws its scenes from seeds >= 1e6), so all policies meet the same scenes. An episode record (one dict,
+:func:`episode_record`) is a function of the policy, the seed and the config alone (its ``wall_time_s`` aside):
+the number of workers does not change it.
+"""
+
+from __future__ import annotations
+
+import textwrap
+from collections.abc import Callable, Iterable, Mapping
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from g1_locomanip_env import ACTION_MODES
+from g1_locomanip_env.cli import perturbation_dict
+from g1_locomanip_env.config import Perturbation
+from g1_locomanip_env.layers import ResidualScales
+from g1_locomanip_env.parallel import run_parallel
+from g1_locomanip_env.policies import PolicySpec, make_policy
+from g1_locomanip_env.rl import make_env
+from g1_locomanip_env.rollout import EpisodeSummary, rollout
+from g1_locomanip_env.stats import wilson_interval
+
+__all__ = [
+    "EvalConfig",
+    "episode_record",
+    "evaluate",
+    "format_episode",
+    "format_table",
+    "plot_success",
+    "plot_title",
+    "summarize",
+]
+
+
+@dataclass(frozen=True, kw_only=True)
+class EvalConfig:
+    """The env every policy is evaluated on: ``action_mode``, ``perturbation``, ``residual_scales`` (residual
+    mode) and ``max_steps`` (truncate episodes after this many steps; None: the env's 3000-step limit)."""
+
+    action_mode: str = "residual"
+    perturbation: Perturbation = field(default_factory=Perturbation)
+    residual_scales: ResidualScales = field(default_factory=ResidualScales)
+    max_steps: int | None = None
+
+    def __post_init__(self) -> None:
+        if self.action_mode not in ACTION_MODES:
+            raise ValueError(f"EvalConfig.action_mode must be one of {list(ACTION_MODES)}, got {self.action_mode!r}")
+        if not isinstance(self.perturbation, Perturbation):
+            raise ValueError(f"EvalConfig.perturbation must be a Perturbation, got {self.perturbation!r}")
+        if not isinstance(self.residual_scales, ResidualScales):
+            raise ValueError(f"EvalConfig.residual_scales must be a ResidualScales, got {self.residual_scales!r}")
+        if self.max_steps is not None and (isinstance(self.max_steps, bool) or not isinstance(self.max_steps, int)
+                                           or self.max_steps < 1):
+            raise ValueError(f"EvalConfig.max_steps must be an integer >= 1 or None, got {self.max_steps!r}")
+
+    def to_json(self) -> dict[str, Any]:
+        """The JSON fields of the evaluation output: perturbation, residual scales."""
+        return {"perturbation": perturbation_dict(self.perturbation), "residual_scales": asdict(self.residual_scales)}
+
+
+def episode_record(s: EpisodeSummary) -> dict[str, Any]:
+    """An episode as the evaluation reports it (``truncated``: cut by the time limit, not ended by the env)."""
+    return {
+        "seed": s.seed,
+        "success": s.success,
+        "return": s.episode_return,
+        "length": s.steps,
+        "fell": s.fell,
+        "dropped": s.dropped,
+        "qp_failures": s.qp_failures,
+        "unstable": s.unstable,
+        "expert_failed": s.expert_failed,
+        "truncated": s.truncated and not s.terminated,
+        "final_phase": s.final_phase,
+        "placement_error_m": s.placement_error_m,
+        "sim_time_s": s.sim_time_s,
+        "wall_time_s": s.wall_time_s,
+    }
+
+
+# ---------------------------------------------------------------------------------------------------- workers
+#: a worker's envs (one per config) and loaded models (one per spec), kept across its jobs
+_CACHE: dict[Any, Any] = {}
+
+
+def _env(config: EvalConfig):
+    key = ("env", config)
+    if key not in _CACHE:
+        extra = {"residual_scales": config.residual_scales} if config.action_mode == "residual" else {}
+        factory = make_env(config.action_mode, config.perturbation, seeds="consecutive",
+                           max_episode_steps=config.max_steps, monitor=False, **extra)
+        _CACHE[key] = factory()
+    return _CACHE[key]
+
+
+def _policy(spec: PolicySpec):
+    if spec.kind != "model":
+        return make_policy(spec)
+    key = ("model", spec)
+    if key not in _CACHE:
+        _CACHE[key] = make_policy(spec)
+    return _CACHE[key]
+
+
+def _episode_job(job: tuple[str, PolicySpec, int, EvalConfig], report: Callable[[int], None]) -> dict[str, Any]:
+    """In a worker: the episode record of policy ``spec`` (named ``label``) from reset seed ``seed``."""
+    _label, spec, seed, config = job
+    return episode_record(rollout(_env(config), _policy(spec), seed, progress=report).summary)
+
+
+def evaluate(
+    specs: Mapping[str, PolicySpec],
+    seeds: Iterable[int],
+    config: EvalConfig,
+    *,
+    workers: int = 1,
+    on_episode: Callable[[str, dict[str, Any], int, int], None] | None = None,
+    progress: bool = True,
+) -> dict[str, list[dict[str, Any]]]:
+    """The episodes of every policy on every seed: ``{label: [episode_record, ...]}`` in seed order.
+
+    Args:
+        specs: label -> policy.
+        seeds: the reset seeds, the same for every policy.
+        config: the env.
+        workers: parallel workers (:func:`~g1_locomanip_env.parallel.run_parallel`).
+        on_episode: ``on_episode(label, record, done, total)`` as each episode finishes (any order).
+        progress: show progress bars.
+    """
+    seeds = [int(s) for s in seeds]
+    jobs = [(label, spec, seed, config) for label, spec in specs.items() for seed in seeds]
+
+    def on_result(job, record, done) -> None:
+        if on_episode is not None:
+            on_episode(job[0], record, done, len(jobs))
+
+    records = run_parallel(_episode_job, jobs, workers=workers, on_result=on_result, desc="episodes", unit="ep",
+                           label=lambda job: f"{job[0]} seed {job[2]}", progress=progress)
+    out: dict[str, list[dict[str, Any]]] = {label: [] for label in specs}
+    for job, record in zip(jobs, records, strict=True):
+        out[job[0]].append(record)
+    return out
+
+
+# ---------------------------------------------------------------------------------------------------- report
+def summarize(label: str, spec: PolicySpec, episodes: list[dict[str, Any]]) -> dict[str, Any]:
+    """A policy's block: success rate with its 95% Wilson interval, falls, drops, ..., and the episodes."""
+    n = len(episodes)
+    ok = sum(e["success"] for e in episodes)
+    lo, hi = wilson_interval(ok, n)
+    block = {
+        "policy": label,
+        "kind": spec.kind,
+        "episodes": n,
+        "successes": ok,
+        "success_rate": ok / n,
+        "success_ci95": [lo, hi],
+        "falls": sum(e["fell"] for e in episodes),
+        "drops": sum(e["dropped"] for e in episodes),
+        "unstable": sum(e["unstable"] for e in episodes),
+        "expert_failed": sum(e["expert_failed"] for e in episodes),
+        "truncations": sum(e["truncated"] for e in episodes),
+        "mean_return": float(np.mean([e["return"] for e in episodes])),
+        "mean_episode_length": float(np.mean([e["length"] for e in episodes])),
+        "qp_failures": sum(e["qp_failures"] for e in episodes),
+        "per_episode": episodes,
+    }
+    if spec.kind == "model":
+        block.update(model_path=spec.path, algo=spec.algo, vecnormalize=spec.vecnormalize)
+    return block
+
+
+def format_table(blocks: list[dict[str, Any]]) -> str:
+    """The comparison table of :func:`summarize` blocks, one line per policy."""
+    width = max(len("policy"), *(len(b["policy"]) for b in blocks))
+    header = (f"{'policy':<{width}}  {'success [95% CI]':<24} {'falls':>5} {'drops':>5} {'return':>9} {'length':>7} "
+              f"{'QP fail':>7}")
+    lines = [header, "-" * len(header)]
+    for b in blocks:
+        lo, hi = b["success_ci95"]
+        success = f"{b['successes']}/{b['episodes']} {100 * b['success_rate']:5.1f}% [{100 * lo:.0f}-{100 * hi:.0f}%]"
+        lines.append(f"{b['policy']:<{width}}  {success:<24} {b['falls']:>5} {b['drops']:>5} "
+                     f"{b['mean_return']:>9.2f} {b['mean_episode_length']:>7.1f} {b['qp_failures']:>7}")
+    return "\n".join(lines)
+
+
+def format_episode(label: str, e: dict[str, Any], done: int, total: int) -> str:
+    """The progress line of a finished episode record."""
+    status = next((name for key, name in (("success", "ok  "), ("fell", "fell"), ("dropped", "drop"),
+                                          ("expert_failed", "FSM "), ("truncated", "cut ")) if e[key]), "----")
+    return (f"[{done:3d}/{total}] {label} seed {e['seed']:4d} {status} return {e['return']:8.2f} "
+            f"steps {e['length']:4d} phase {e['final_phase']} QP failures {e['qp_failures']} "
+            f"({e['wall_time_s']:.1f} s)")
+
+
+def plot_success(blocks: list[dict[str, Any]], path: Path, title: str) -> None:
+    """Success rate per policy with its 95% interval, as a bar chart (PNG)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rates = [100 * b["success_rate"] for b in blocks]
+    lo = [r - 100 * b["success_ci95"][0] for r, b in zip(rates, blocks, strict=True)]
+    hi = [100 * b["success_ci95"][1] - r for r, b in zip(rates, blocks, strict=True)]
+    fig, ax = plt.subplots(figsize=(1.6 + 1.4 * len(blocks), 3.6))
+    ax.bar(range(len(blocks)), rates, yerr=[lo, hi], capsize=6, color="tab:blue", alpha=0.8)
+    ax.set_xticks(range(len(blocks)), [Path(b["policy"]).parent.name if b["kind"] == "model" else b["policy"]
+                                       for b in blocks])
+    for i, b in enumerate(blocks):
+        ax.text(i, 2, f"{b['successes']}/{b['episodes']}", ha="center", color="white")
+    ax.set_ylim(0, 100)
+    ax.set_ylabel("success rate, % (95% Wilson interval)")
+    ax.set_title(textwrap.fill(title, 48), fontsize=9)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def plot_title(episodes: int, seed: int, config: EvalConfig) -> str:
+    """The success plot's title: the episodes, the mode and what the perturbation changes."""
+    title = f"{episodes} episodes from seed {seed}, {config.action_mode} mode"
+    if config.perturbation.active:
+        default = perturbation_dict(Perturbation())
+        title += ", " + ", ".join(f"{k}={v}" for k, v in perturbation_dict(config.perturbation).items()
+                                  if v is not None and v != default[k])
+    return title

@@ -1,7 +1,7 @@
-"""scripts/collect_demos.py: scripted-expert episodes into a Minari dataset, in parallel workers, resumable after an
-interruption. Tiny collections (a few 15-step episodes) so the whole file stays fast."""
+"""g1_locomanip_env.demos (behind scripts/collect_demos.py): scripted-expert episodes into a Minari dataset, in
+parallel workers, resumable after an interruption. Tiny collections (a few 15-step episodes) so the whole file
+stays fast."""
 
-import json
 import os
 import shutil
 import signal
@@ -17,28 +17,19 @@ import pytest
 
 from controllers.expert import Phase
 from g1_locomanip_env import ENV_ID
+from g1_locomanip_env.demos import DEFAULT_DATASET_ID, CollectError, CollectRequest, collect, read_episode
 
-ROOT = Path(__file__).resolve().parents[1]
-SCRIPT = ROOT / "scripts" / "collect_demos.py"
-# importable by name in this process and in the spawned workers (they get this sys.path)
-sys.path.insert(0, str(SCRIPT.parent))
-import collect_demos  # noqa: E402
-
-DATASET_ID = collect_demos.DEFAULT_DATASET_ID
+SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "collect_demos.py"
+DATASET_ID = DEFAULT_DATASET_ID
 MAX_STEPS = 15
 SEED = 3
 REWARD_TERMS = ("approach", "grasp", "lift", "carry", "place", "success", "fall", "drop", "effort")
 TIMING = ("qp_solve_ms", "qp_solve_ms_max")  # wall-clock: differ between runs
 
 
-def _collect(out: Path, *extra: str, episodes: int = 2, workers: int = 1, max_steps: int = MAX_STEPS):
-    summary = out.parent / f"{out.name}.json"
-    summary.unlink(missing_ok=True)
-    rc = collect_demos.main([
-        "--episodes", str(episodes), "--workers", str(workers), "--seed", str(SEED), "--max-steps", str(max_steps),
-        "--out", str(out), "--json", str(summary), *extra,
-    ])
-    return rc, (json.loads(summary.read_text()) if summary.exists() else None)
+def _collect(out: Path, episodes: int = 2, workers: int = 1, max_steps: int = MAX_STEPS, **request) -> dict:
+    return collect(CollectRequest(out=out, episodes=episodes, seed=SEED, max_steps=max_steps, workers=workers,
+                                  **request), progress=False)
 
 
 def _dataset(out: Path) -> minari.MinariDataset:
@@ -69,11 +60,9 @@ def _assert_same_episodes(ds_a, ds_b, exact=True, skip=()):
 
 @pytest.fixture(scope="module")
 def residual(tmp_path_factory):
-    """Seeds 3 and 4 in residual mode, cut at 15 steps, one worker."""
+    """Seeds 3 and 4 in residual mode, cut at 15 steps, one worker (this process)."""
     out = tmp_path_factory.mktemp("demos") / "residual"
-    rc, summary = _collect(out)
-    assert rc == 0
-    return out, summary
+    return out, _collect(out)
 
 
 def test_round_trip(residual, monkeypatch):
@@ -121,15 +110,17 @@ def test_round_trip(residual, monkeypatch):
 
 
 def test_two_workers_collect_the_same_episodes(residual, tmp_path):
-    """Two processes, each with a fresh env, give the episodes of one process that reuses its env."""
-    rc, summary = _collect(tmp_path / "two", workers=2)
-    assert rc == 0 and summary["workers"] == 2
-    _assert_same_episodes(_dataset(residual[0]), _dataset(tmp_path / "two"), exact=False, skip=TIMING)
+    """Two worker processes, each with a fresh env, give bit for bit the episodes of this process reusing its env
+    (but for the wall-clock QP times)."""
+    summary = _collect(tmp_path / "two", workers=2)
+    assert summary["workers"] == 2 and summary["collected_episodes"] == 2
+    _assert_same_episodes(_dataset(residual[0]), _dataset(tmp_path / "two"), skip=TIMING)
+    strip = lambda s: [{k: v for k, v in e.items() if k != "wall_s"} for e in s["episodes_detail"]]  # noqa: E731
+    assert strip(summary) == strip(residual[1])
 
 
 def test_task_mode_actions_are_the_experts_commands(tmp_path):
-    rc, _ = _collect(tmp_path / "task", "--action-mode", "task", "--nominal", episodes=1)
-    assert rc == 0
+    _collect(tmp_path / "task", action_mode="task", nominal=True, episodes=1)
     ds = _dataset(tmp_path / "task")
     assert ds.env_spec.kwargs["action_mode"] == "task" and ds.env_spec.kwargs["randomize_scene"] is False
     ep = ds[0]
@@ -138,15 +129,15 @@ def test_task_mode_actions_are_the_experts_commands(tmp_path):
     np.testing.assert_array_equal(ep.actions, ep.infos["expert_action"][:-1])
 
 
-def test_rerun_resumes_and_ignores_leftover_temporaries(residual, tmp_path, capsys):
+def test_rerun_resumes_and_ignores_leftover_temporaries(residual, tmp_path):
     out = tmp_path / "resume"
     shutil.copytree(residual[0], out)
     staged = out / "episodes"
     first = (staged / f"seed_{SEED:06d}.npz").read_bytes()
 
-    # the same command again: nothing to collect, the same dataset
-    rc, summary = _collect(out)
-    assert rc == 0 and summary["collected_episodes"] == 0 and summary["resumed_episodes"] == 2
+    # the same request again: nothing to collect, the same dataset
+    summary = _collect(out)
+    assert summary["collected_episodes"] == 0 and summary["resumed_episodes"] == 2
     _assert_same_episodes(_dataset(residual[0]), _dataset(out))
 
     # as after an interruption: one episode missing, half-written temporaries (one of the finished seed)
@@ -154,8 +145,8 @@ def test_rerun_resumes_and_ignores_leftover_temporaries(residual, tmp_path, caps
     (staged / f"seed_{SEED + 1:06d}.npz.4242.tmp").write_bytes(b"PK\x03\x04 partial")
     (staged / f"seed_{SEED:06d}.npz.4243.tmp").write_bytes(b"")
     (out / ".build-4244" / "g1").mkdir(parents=True)
-    rc, summary = _collect(out)
-    assert rc == 0 and summary["collected_episodes"] == 1 and summary["resumed_episodes"] == 1
+    summary = _collect(out)
+    assert summary["collected_episodes"] == 1 and summary["resumed_episodes"] == 1
     assert summary["episodes_detail"][1]["seed"] == SEED + 1
     assert (staged / f"seed_{SEED:06d}.npz").read_bytes() == first
     assert sorted(p.name for p in staged.iterdir()) == [f"seed_{SEED:06d}.npz", f"seed_{SEED + 1:06d}.npz"]
@@ -163,16 +154,15 @@ def test_rerun_resumes_and_ignores_leftover_temporaries(residual, tmp_path, caps
     _assert_same_episodes(_dataset(residual[0]), _dataset(out), exact=False, skip=TIMING)
 
     # another configuration in the same directory is refused, naming the difference
-    capsys.readouterr()
-    rc, summary = _collect(out, "--action-mode", "task")
-    assert rc == 2 and summary is None
-    assert "collected with" in capsys.readouterr().err
+    with pytest.raises(CollectError, match=r"collected with .*\"action_mode\": \"residual\".* asks for .*\"task\""):
+        _collect(out, action_mode="task")
     _assert_same_episodes(_dataset(residual[0]), _dataset(out), exact=False, skip=TIMING)
 
 
 def test_ctrl_c_keeps_finished_episodes_and_a_rerun_completes(tmp_path):
+    """The script in a terminal's process group, two worker processes: Ctrl-C reaches all of them."""
     out = tmp_path / "interrupted"
-    args = ["--episodes", "3", "--workers", "1", "--seed", str(SEED), "--max-steps", "100", "--out", str(out)]
+    args = ["--episodes", "3", "--workers", "2", "--seed", str(SEED), "--max-steps", "100", "--out", str(out)]
     proc = subprocess.Popen([sys.executable, str(SCRIPT), *args], start_new_session=True,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
@@ -187,33 +177,38 @@ def test_ctrl_c_keeps_finished_episodes_and_a_rerun_completes(tmp_path):
             proc.wait()
     assert proc.returncode == 130, err
     assert "interrupted" in err and "Traceback" not in err
+    with pytest.raises(ProcessLookupError):  # the workers are gone too
+        os.killpg(proc.pid, 0)
+    assert f"of 3 episodes are staged in {out / 'episodes'}" in err
     staged = sorted((out / "episodes").iterdir())
     assert 1 <= len(staged) <= 2 and all(p.suffix == ".npz" for p in staged)  # no *.tmp
     for path in staged:
-        arrays, infos, _ = collect_demos.read_episode(path)
+        arrays, infos, _ = read_episode(path)
         assert arrays["actions"].shape == (100, 9) and infos["phase"].shape == (101,)
     assert not (out / DATASET_ID).exists()
 
-    rc, summary = _collect(out, episodes=3, max_steps=100)
-    assert rc == 0 and summary["resumed_episodes"] == len(staged) and summary["collected_episodes"] == 3 - len(staged)
+    summary = _collect(out, episodes=3, max_steps=100)
+    assert summary["resumed_episodes"] == len(staged) and summary["collected_episodes"] == 3 - len(staged)
     assert _dataset(out).total_episodes == 3 and _seeds(_dataset(out)) == [SEED, SEED + 1, SEED + 2]
 
 
-@pytest.mark.parametrize(
-    "bad, message",
-    [
-        (["--episodes", "0"], "--episodes must be a positive integer"),
-        (["--workers", "0"], "--workers must be a positive integer"),
-        (["--workers", "two"], "--workers must be a positive integer"),
-        (["--max-steps", "-5"], "--max-steps must be a positive integer"),
-        (["--seed", "-1"], "--seed must be a non-negative integer"),
-        (["--action-mode", "joystick"], "--action-mode: invalid choice"),
-        (["--dataset-id", "demos"], "--dataset-id must look like [namespace/]name-vN"),
-    ],
-)
-def test_bad_input_is_a_clear_error(tmp_path, capsys, bad, message):
-    with pytest.raises(SystemExit) as exc:
-        collect_demos.main(["--episodes", "1", "--out", str(tmp_path / "out"), *bad])
-    assert exc.value.code == 2
-    assert message in capsys.readouterr().err
+@pytest.mark.parametrize("field, value", [
+    ("episodes", 0), ("workers", 0), ("workers", "two"), ("max_steps", -5), ("seed", -1), ("action_mode", "joystick"),
+])
+def test_a_bad_request_is_a_clear_error(tmp_path, field, value):
+    request = {"out": tmp_path / "out", "episodes": 1, field: value}
+    with pytest.raises(ValueError, match=f"CollectRequest.{field} must be"):
+        CollectRequest(**request)
     assert not (tmp_path / "out").exists()
+
+
+def test_a_second_run_in_the_same_directory_is_refused(tmp_path):
+    import fcntl
+
+    out = tmp_path / "busy"
+    out.mkdir()
+    with open(out / ".collect_demos.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        with pytest.raises(CollectError, match="is in use by another collect_demos.py run"):
+            _collect(out, episodes=1)
+    assert not list((out / "episodes").iterdir())

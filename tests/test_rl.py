@@ -1,45 +1,41 @@
-"""scripts/train_residual.py, scripts/evaluate.py and g1_locomanip_env.rl, tiny: a PPO run of 128 steps in two
-SubprocVecEnv processes, evaluations of a few episodes cut at 20-40 steps."""
+"""g1_locomanip_env.training, .evaluation, .policies, .rollout and .rl (behind scripts/train_residual.py and
+scripts/evaluate.py), tiny: a PPO run of 128 steps in two SubprocVecEnv processes, evaluations of a few episodes
+cut at 5-40 steps."""
 
 import json
 import pickle
+import subprocess
 import sys
-from argparse import ArgumentParser
 from pathlib import Path
 
+import gymnasium as gym
 import numpy as np
 import pytest
 
-from g1_locomanip_env import Perturbation
-from g1_locomanip_env.rl import TRAIN_SEED_LOW, add_perturbation_args, make_env, perturbation_from_args
+from g1_locomanip_env import ENV_ID, Perturbation
+from g1_locomanip_env.evaluation import EvalConfig, episode_record, evaluate, format_table, summarize
+from g1_locomanip_env.policies import PolicySpec, detect_algo, make_policy, policy_spec, vecnormalize_for
+from g1_locomanip_env.rl import TRAIN_SEED_LOW, make_env
+from g1_locomanip_env.rollout import rollout
+from g1_locomanip_env.training import TrainConfig, train
 
 ROOT = Path(__file__).resolve().parents[1]
-# importable by name in this process and in the evaluation workers
-sys.path.insert(0, str(ROOT / "scripts"))
-import evaluate  # noqa: E402
-import train_residual  # noqa: E402
-
 BLOCK_KEYS = {"policy", "episodes", "successes", "success_rate", "success_ci95", "falls", "drops", "mean_return",
               "mean_episode_length", "qp_failures", "per_episode"}
 EPISODE_KEYS = {"seed", "success", "return", "length", "fell", "dropped", "qp_failures"}
 
 
+def _no_wall(episodes: list[dict]) -> list[dict]:
+    return [{k: v for k, v in e.items() if k != "wall_time_s"} for e in episodes]
+
+
 @pytest.fixture(scope="module")
 def trained(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("ppo")
-    rc = train_residual.main([
-        "--total-timesteps", "128", "--n-steps", "32", "--batch-size", "32", "--n-envs", "2", "--seed", "0",
-        "--eval-freq", "64", "--eval-episodes", "1", "--eval-max-steps", "20", "--checkpoint-freq", "64",
-        "--verbose", "0", "--out", str(out),
-    ])
-    assert rc == 0
+    summary = train(TrainConfig(total_timesteps=128, n_steps=32, batch_size=32, n_envs=2, seed=0, eval_freq=64,
+                                eval_episodes=1, eval_max_steps=20, checkpoint_freq=64, verbose=0, out=out))
+    assert summary == json.loads((out / "summary.json").read_text())
     return out
-
-
-def _evaluate(tmp_path: Path, *args: str) -> dict:
-    out = tmp_path / "eval.json"
-    assert evaluate.main([*args, "--json", str(out)]) == 0
-    return json.loads(out.read_text())
 
 
 def test_train_writes_model_statistics_checkpoints_and_summary(trained):
@@ -50,96 +46,127 @@ def test_train_writes_model_statistics_checkpoints_and_summary(trained):
     summary = json.loads((trained / "summary.json").read_text())
     assert summary["algo"] == "ppo" and summary["timesteps"] == 128 and summary["stopped_by"] == "total_timesteps"
     assert summary["wall_time_s"] > 0 and summary["hyperparameters"]["log_std_init"] == -4.0
+    assert summary["hyperparameters"]["learning_rate"] == 3e-5 and summary["hyperparameters"]["ent_coef"] == 0.0
     assert [e["timesteps"] for e in summary["evaluations"]] == [64, 128]
     final = summary["final_eval"]
     assert final["episodes"] == 1 and final["mean_episode_length"] == 20 and final["success_rate"] == 0.0
     with open(trained / "vecnormalize.pkl", "rb") as f:
         vn = pickle.load(f)
     assert vn.obs_rms.mean.shape == (88,) and vn.obs_rms.count > 100  # statistics of the 128 training steps
-    assert evaluate.detect_algo(trained / "model.zip") == "ppo"
+    assert detect_algo(trained / "model.zip") == "ppo"
 
 
-def test_evaluate_a_trained_model_and_its_checkpoint(trained, tmp_path):
+@pytest.mark.slow  # ~5 s: two worker processes import torch
+def test_evaluate_a_trained_model_and_its_checkpoint(trained):
     checkpoint = trained / "checkpoints" / "rl_model_64_steps.zip"
-    assert evaluate.vecnormalize_for(checkpoint) == trained / "checkpoints" / "rl_model_vecnormalize_64_steps.pkl"
-    result = _evaluate(tmp_path, "--policy", str(trained), str(checkpoint), "--episodes", "2", "--seed", "3",
-                       "--max-steps", "20", "--workers", "2")
-    assert result["seeds"] == [3, 4] and result["max_steps"] == 20 and result["action_mode"] == "residual"
-    assert list(result["policies"]) == [str(trained / "model.zip"), str(checkpoint)]
-    for block in result["policies"].values():
+    assert vecnormalize_for(checkpoint) == trained / "checkpoints" / "rl_model_vecnormalize_64_steps.pkl"
+    specs = {str(trained / "model.zip"): policy_spec(str(trained)), str(checkpoint): policy_spec(str(checkpoint))}
+    assert all(s.kind == "model" and s.algo == "ppo" for s in specs.values())
+    episodes = evaluate(specs, [3, 4], EvalConfig(max_steps=20), workers=2, progress=False)
+    assert list(episodes) == list(specs)
+    for label, spec in specs.items():
+        block = summarize(label, spec, episodes[label])
         assert BLOCK_KEYS <= set(block) and block["algo"] == "ppo" and block["vecnormalize"].endswith(".pkl")
-        episodes = block["per_episode"]
-        assert [e["seed"] for e in episodes] == [3, 4] and all(EPISODE_KEYS <= set(e) for e in episodes)
-        assert all(e["length"] == 20 and e["truncated"] and not e["success"] for e in episodes)
+        records = block["per_episode"]
+        assert [e["seed"] for e in records] == [3, 4] and all(EPISODE_KEYS <= set(e) for e in records)
+        assert all(e["length"] == 20 and e["truncated"] and not e["success"] for e in records)
         assert block["episodes"] == 2 and block["success_rate"] == 0.0 and block["success_ci95"][0] == 0.0
-        assert block["falls"] == sum(e["fell"] for e in episodes)
-        assert block["drops"] == sum(e["dropped"] for e in episodes)
-        assert block["qp_failures"] == sum(e["qp_failures"] for e in episodes)
-        assert block["mean_return"] == pytest.approx(np.mean([e["return"] for e in episodes]))
+        assert block["falls"] == sum(e["fell"] for e in records)
+        assert block["drops"] == sum(e["dropped"] for e in records)
+        assert block["qp_failures"] == sum(e["qp_failures"] for e in records)
+        assert block["mean_return"] == pytest.approx(np.mean([e["return"] for e in records]))
         assert block["mean_episode_length"] == 20
+    # the workers' episodes are those of this process
+    in_process = evaluate(specs, [4], EvalConfig(max_steps=20), workers=1, progress=False)
+    assert all(_no_wall(in_process[label]) == _no_wall(episodes[label][1:]) for label in specs)
 
 
-def test_zero_residual_is_the_expert(tmp_path, capsys):
-    result = _evaluate(tmp_path, "--policy", "zero", "expert", "random", "--episodes", "1", "--seed", "1",
-                       "--max-steps", "40", "--workers", "2")
-    strip = lambda block: [{k: v for k, v in e.items() if k != "wall_time_s"} for e in block["per_episode"]]  # noqa: E731
-    zero, expert, rand = (result["policies"][p] for p in ("zero", "expert", "random"))
-    assert strip(zero) == strip(expert)
-    assert rand["per_episode"][0]["return"] != zero["per_episode"][0]["return"]
-    table = capsys.readouterr().out
-    assert all(f"\n{p} " in table for p in ("zero", "expert", "random")) and "success [95% CI]" in table
+def test_a_model_policy_acts_on_normalised_observations(trained):
+    """The model's deterministic action on the statistics' normalised observation, in an in-process rollout."""
+    spec = policy_spec(str(trained))
+    policy = make_policy(spec)
+    env = make_env("residual", seeds="consecutive", max_episode_steps=3, monitor=False)()
+    obs, _ = env.reset(seed=3)
+    expected, _ = policy.model.predict(policy.vn.normalize_obs(obs), deterministic=True)
+    np.testing.assert_array_equal(policy.act(obs, {}), expected)
+    assert not np.array_equal(policy.vn.normalize_obs(obs), obs)
+    episode = rollout(env, policy, 3)
+    env.close()
+    assert episode.summary.steps == 3 and episode.summary.truncated
 
 
-@pytest.mark.parametrize("args, flag", [
-    (["--policy", "nonsense"], "--policy"),
-    (["--policy", "zero", "--object-mass", "-1"], "--object-mass"),
-    (["--policy", "zero", "--friction-scale", "0"], "--friction-scale"),
-    (["--policy", "zero", "--push-newtons", "nan"], "--push-newtons"),
-    (["--policy", "zero", "--episodes", "0"], "--episodes"),
-])
-def test_evaluate_bad_input_is_a_clear_error(args, flag, capsys):
-    with pytest.raises(SystemExit) as exc:
-        evaluate.main(args)
-    assert exc.value.code == 2 and flag in capsys.readouterr().err
+def test_zero_residual_episodes_are_those_of_a_plain_rollout():
+    """The evaluation's zero policy (two workers, wrapped envs reused across seeds) gives bit for bit the episodes
+    of the library's rollout on a fresh, unwrapped env; the random policy does not."""
+    specs = {"zero": PolicySpec(kind="zero"), "random": PolicySpec(kind="random")}
+    episodes = evaluate(specs, [1, 2], EvalConfig(max_steps=20), workers=2, progress=False)
+    env = gym.make(ENV_ID, action_mode="residual", randomize_scene=True, max_episode_steps=20)
+    reference = [episode_record(rollout(env, make_policy(specs["zero"]), seed).summary) for seed in (1, 2)]
+    env.close()
+    assert _no_wall(episodes["zero"]) == _no_wall(reference)
+    assert all(e["length"] == 20 and e["truncated"] for e in reference)
+    assert [e["return"] for e in episodes["random"]] != [e["return"] for e in reference]
+    table = format_table([summarize(label, specs[label], episodes[label]) for label in specs])
+    assert table.splitlines()[0].startswith("policy") and "success [95% CI]" in table
+    assert [line.split()[0] for line in table.splitlines()[2:]] == ["zero", "random"]
 
 
-def test_evaluate_rejects_a_file_that_is_not_a_model(tmp_path, capsys):
+def test_task_mode_expert_and_zero_differ():
+    """In task mode the expert's command is its own (``info["expert_action"]``), the zero action commands the hand
+    to the middle of its box: different actions, a different hand, a different return."""
+    env = gym.make(ENV_ID, action_mode="task", randomize_scene=True, max_episode_steps=40)
+    runs = {k: rollout(env, make_policy(PolicySpec(kind=k)), 1, record=True) for k in ("expert", "zero")}
+    env.close()
+    expert, zero = runs["expert"].trajectory, runs["zero"].trajectory
+    np.testing.assert_array_equal(expert.actions, expert.infos["expert_action"][:-1])
+    np.testing.assert_array_equal(zero.actions, 0.0)
+    assert np.abs(expert.actions[:, :3]).max() > 0.2  # it commands the hand away from the box's middle
+    hand_expert, hand_zero = expert.observations[-1, 65:68], zero.observations[-1, 65:68]  # pelvis frame (m)
+    assert np.linalg.norm(hand_expert - hand_zero) > 0.05
+    assert runs["expert"].summary.episode_return != runs["zero"].summary.episode_return
+
+
+def test_a_file_that_is_not_a_model_is_a_clear_error(tmp_path):
     bad = tmp_path / "model.zip"
     bad.write_bytes(b"not a zip")
-    with pytest.raises(SystemExit) as exc:
-        evaluate.main(["--policy", str(bad)])
-    assert exc.value.code == 2 and "not a stable-baselines3 model" in capsys.readouterr().err
+    with pytest.raises(ValueError, match="not a stable-baselines3 model"):
+        policy_spec(str(tmp_path))
+    with pytest.raises(ValueError, match="is neither one of expert, zero, random nor a model zip"):
+        policy_spec("nonsense")
 
 
-@pytest.mark.parametrize("args, flag", [
-    (["--push-newtons", "-5"], "--push-newtons"),
-    (["--n-steps", "30", "--batch-size", "32"], "--batch-size"),
-    (["--algo", "td3"], "--algo"),
+def test_evaluate_script_json_and_table(tmp_path):
+    out = tmp_path / "eval.json"
+    proc = subprocess.run([sys.executable, str(ROOT / "scripts" / "evaluate.py"), "--policy", "zero", "--episodes",
+                           "1", "--seed", "2", "--max-steps", "5", "--workers", "1", "--json", str(out)],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    result = json.loads(out.read_text())
+    assert {"episodes", "seed", "seeds", "action_mode", "perturbation", "residual_scales", "max_steps", "workers",
+            "wall_time_s", "policies"} == set(result)
+    assert result["seeds"] == [2] and result["max_steps"] == 5 and list(result["policies"]) == ["zero"]
+    assert "success [95% CI]" in proc.stdout and "\nzero " in proc.stdout and "[  1/1] zero seed    2" in proc.stdout
+
+
+@pytest.mark.parametrize("overrides, message", [
+    ({"n_steps": 30, "batch_size": 32}, "--batch-size (batch_size) must be an integer >= 2 dividing n-steps"),
+    ({"algo": "td3"}, "--algo (algo) must be one of"),
+    ({"ent_coef": "auto"}, "--ent-coef (ent_coef) must be a number >= 0"),
+    ({"gamma": 1.5}, "--gamma (gamma) must be in"),
+    ({"eval_episodes": -1}, "--eval-episodes (eval_episodes) must be an integer >= 0"),
 ])
-def test_train_bad_input_is_a_clear_error(args, flag, tmp_path, capsys):
-    with pytest.raises(SystemExit) as exc:
-        train_residual.main([*args, "--out", str(tmp_path / "run")])
-    assert exc.value.code == 2 and flag in capsys.readouterr().err and not (tmp_path / "run").exists()
+def test_a_bad_training_config_is_a_clear_error(overrides, message, tmp_path):
+    with pytest.raises(ValueError, match=message.replace("(", r"\(").replace(")", r"\)")):
+        TrainConfig(out=tmp_path / "run", **overrides)
+    assert not (tmp_path / "run").exists()
 
 
 def test_train_stops_at_the_time_limit_and_saves(tmp_path):
     out = tmp_path / "run"
-    rc = train_residual.main(["--time-limit-minutes", "0.0001", "--n-envs", "1", "--n-steps", "16", "--batch-size",
-                              "16", "--eval-episodes", "0", "--checkpoint-freq", "0", "--verbose", "0",
-                              "--out", str(out)])
-    summary = json.loads((out / "summary.json").read_text())
-    assert rc == 0 and summary["stopped_by"] == "time_limit" and summary["timesteps"] < 16
+    summary = train(TrainConfig(time_limit_minutes=0.0001, n_envs=1, n_steps=16, batch_size=16, eval_episodes=0,
+                                checkpoint_freq=0, verbose=0, out=out))
+    assert summary["stopped_by"] == "time_limit" and summary["timesteps"] < 16
     assert (out / "model.zip").is_file() and (out / "vecnormalize.pkl").is_file() and summary["final_eval"] is None
-
-
-def test_perturbation_flags():
-    parser = ArgumentParser()
-    add_perturbation_args(parser)
-    assert perturbation_from_args(parser.parse_args([])) == Perturbation()
-    args = parser.parse_args(["--object-mass", "1.5", "--push-newtons", "30", "--push-every", "3", "--push-seconds",
-                              "0.1", "--push-direction", "90", "--friction-scale", "0.5"])
-    assert perturbation_from_args(args) == Perturbation(object_mass_kg=1.5, push_n=30.0, push_every_s=3.0, push_s=0.1,
-                                                        push_direction_deg=90.0, friction_scale=0.5)
 
 
 def test_make_env_is_picklable_and_gives_every_episode_a_scene_seed():
@@ -155,38 +182,27 @@ def test_make_env_is_picklable_and_gives_every_episode_a_scene_seed():
         assert info["is_success"] is False and truncated == (i == 2) and not terminated
     env.close()
 
-    train = make_env("task", seed=11, seeds="random")()  # with stable-baselines3's Monitor
-    assert type(train).__name__ == "Monitor" and train.action_space.shape == (7,)
-    first = [train.reset()[1]["scene_seed"] for _ in range(3)]
-    again = [train.reset(seed=11)[1]["scene_seed"], train.reset()[1]["scene_seed"], train.reset()[1]["scene_seed"]]
+    train_env = make_env("task", seed=11, seeds="random")()  # with stable-baselines3's Monitor
+    assert type(train_env).__name__ == "Monitor" and train_env.action_space.shape == (7,)
+    first = [train_env.reset()[1]["scene_seed"] for _ in range(3)]
+    again = [train_env.reset(seed=11)[1]["scene_seed"], train_env.reset()[1]["scene_seed"],
+             train_env.reset()[1]["scene_seed"]]
     assert first == again and len(set(first)) == 3 and min(first) >= TRAIN_SEED_LOW
-    train.close()
+    train_env.close()
     with pytest.raises(ValueError, match="seeds"):
         make_env(seeds="sequential")
 
 
 def test_sac_trains_and_evaluates(tmp_path):
     out = tmp_path / "sac"
-    rc = train_residual.main(["--algo", "sac", "--total-timesteps", "40", "--n-envs", "1", "--batch-size", "16",
-                              "--eval-episodes", "0", "--checkpoint-freq", "0", "--verbose", "0", "--out", str(out)])
-    assert rc == 0 and evaluate.detect_algo(out / "model.zip") == "sac"
-    summary = json.loads((out / "summary.json").read_text())
-    assert summary["algo"] == "sac" and summary["timesteps"] == 40
+    summary = train(TrainConfig(algo="sac", total_timesteps=40, n_envs=1, batch_size=16, eval_episodes=0,
+                                checkpoint_freq=0, verbose=0, out=out, perturbation=Perturbation(object_mass_kg=1.0)))
+    assert detect_algo(out / "model.zip") == "sac"
+    assert summary["algo"] == "sac" and summary["timesteps"] == 40 and summary["perturbation"]["object_mass_kg"] == 1
     assert summary["hyperparameters"]["learning_starts"] == 0  # no uniform-random warm-up around the expert
-    result = _evaluate(tmp_path, "--policy", str(out), "--episodes", "1", "--max-steps", "5", "--workers", "1")
-    block = result["policies"][str(out / "model.zip")]
+    assert summary["hyperparameters"]["ent_coef"] == "auto_0.01"
+    spec = policy_spec(str(out))
+    episodes = evaluate({"sac": spec}, [0], EvalConfig(max_steps=5, perturbation=Perturbation(object_mass_kg=1.0)),
+                        workers=1, progress=False)
+    block = summarize("sac", spec, episodes["sac"])
     assert block["algo"] == "sac" and block["mean_episode_length"] == 5
-
-
-def test_perturb_presets_combine_and_flags_override():
-    import argparse
-
-    from g1_locomanip_env.rl import add_perturbation_args, perturbation_from_args
-
-    parser = argparse.ArgumentParser()
-    add_perturbation_args(parser)
-    p = perturbation_from_args(parser.parse_args(["--perturb", "heavy,push", "--push-newtons", "40"]))
-    assert p.object_mass_kg == 1.2 and p.push_n == 40.0 and p.friction_scale == 1.0
-    assert not perturbation_from_args(parser.parse_args([])).active
-    with pytest.raises(SystemExit):
-        parser.parse_args(["--perturb", "windy"])

@@ -1,0 +1,370 @@
+"""Residual RL on top of the scripted expert (``G1LocoManip-v0``, residual mode) with stable-baselines3: a run's
+validated config, the callbacks, the action head's initialisation, the final evaluation and the run itself
+(``scripts/train_residual.py`` is its command line and documents the choices).
+
+    summary = train(TrainConfig(algo="ppo", total_timesteps=200_000, out=Path("out/residual_ppo")))
+
+A run writes in ``out``: ``model.zip``, ``vecnormalize.pkl`` (the observation statistics evaluation applies),
+``checkpoints/`` (``rl_model_<N>_steps.zip`` and ``rl_model_vecnormalize_<N>_steps.pkl`` every
+``checkpoint_freq`` steps), ``eval/evaluations.npz`` and ``summary.json`` (what :func:`train` returns).
+
+torch and stable-baselines3 are imported only by :func:`train` and what it calls.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import multiprocessing
+import time
+from dataclasses import dataclass, field
+from functools import cache
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from g1_locomanip_env.cli import perturbation_dict, write_json
+from g1_locomanip_env.config import Perturbation
+from g1_locomanip_env.layers import ResidualScales
+from g1_locomanip_env.rl import make_env
+from g1_locomanip_env.stats import wilson_interval
+
+__all__ = ["ACTION_HEADS", "ALGOS", "DEFAULTS", "TrainConfig", "final_eval", "init_action_head", "train"]
+
+ALGOS = ("ppo", "sac")
+ACTION_HEADS = ("zero", "ortho")
+#: per algorithm, where they differ: what a field left at None means
+DEFAULTS: dict[str, dict[str, Any]] = {
+    "ppo": {"batch_size": 256, "learning_rate": 3e-5, "ent_coef": "0.0"},
+    "sac": {"batch_size": 256, "learning_rate": 3e-4, "ent_coef": "auto_0.01"},
+}
+
+
+def _default_start_method() -> str:
+    methods = multiprocessing.get_all_start_methods()
+    return "fork" if "fork" in methods else methods[0]
+
+
+def _bad(name: str, allowed: str, value: Any) -> ValueError:
+    """The error of field ``name``, named also as its flag of ``scripts/train_residual.py``."""
+    return ValueError(f"--{name.replace('_', '-')} ({name}) must be {allowed}, got {value!r}")
+
+
+@dataclass(frozen=True, kw_only=True)
+class TrainConfig:
+    """A training run; one field per flag of ``scripts/train_residual.py`` (its ``--help`` explains them).
+
+    ``batch_size``, ``learning_rate`` and ``ent_coef`` left at None take the algorithm's :data:`DEFAULTS`, ``out``
+    ``out/residual_<algo>`` (:meth:`resolved`); ``time_limit_minutes`` None: no wall-clock limit;
+    ``eval_max_steps`` None: the env's 3000-step limit; ``target_kl`` 0: no limit; ``eval_episodes`` 0: no
+    evaluation; ``eval_freq`` 0: only the final one; ``checkpoint_freq`` 0: no checkpoints. Errors name the field
+    and its flag.
+    """
+
+    algo: str = "ppo"
+    total_timesteps: int = 1_000_000
+    time_limit_minutes: float | None = None
+    n_envs: int = 2
+    seed: int = 0
+    out: Path | None = None
+    start_method: str = field(default_factory=_default_start_method)
+    # hyperparameters
+    n_steps: int = 2048
+    batch_size: int | None = None
+    n_epochs: int = 10
+    learning_rate: float | None = None
+    gamma: float = 0.99
+    log_std_init: float = -4.0
+    action_head: str = "zero"
+    target_kl: float = 0.02
+    ent_coef: float | str | None = None
+    net_arch: tuple[int, ...] = (64, 64)
+    buffer_size: int = 200_000
+    # evaluation and checkpoints
+    eval_freq: int = 20_000
+    eval_episodes: int = 2
+    eval_seed: int = 0
+    eval_max_steps: int | None = None
+    checkpoint_freq: int = 50_000
+    verbose: int = 1
+    # the task
+    perturbation: Perturbation = field(default_factory=Perturbation)
+    residual_scales: ResidualScales = field(default_factory=ResidualScales)
+
+    def __post_init__(self) -> None:
+        if self.algo not in ALGOS:
+            raise _bad("algo", f"one of {list(ALGOS)}", self.algo)
+        if self.action_head not in ACTION_HEADS:
+            raise _bad("action_head", f"one of {list(ACTION_HEADS)}", self.action_head)
+        methods = multiprocessing.get_all_start_methods()
+        if self.start_method not in methods:
+            raise _bad("start_method", f"one of {methods}", self.start_method)
+        for name, low in (("total_timesteps", 1), ("n_envs", 1), ("n_steps", 1), ("n_epochs", 1),
+                          ("buffer_size", 1), ("eval_freq", 0), ("eval_episodes", 0), ("eval_seed", 0),
+                          ("checkpoint_freq", 0), ("seed", 0)):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < low:
+                raise _bad(name, f"an integer >= {low}", value)
+        if isinstance(self.verbose, bool) or not isinstance(self.verbose, int):
+            raise _bad("verbose", "an integer", self.verbose)
+        if self.eval_max_steps is not None and (not isinstance(self.eval_max_steps, int) or self.eval_max_steps < 1):
+            raise _bad("eval_max_steps", "an integer >= 1 or None", self.eval_max_steps)
+        if self.time_limit_minutes is not None and not (math.isfinite(self.time_limit_minutes)
+                                                        and self.time_limit_minutes > 0):
+            raise _bad("time_limit_minutes", "a finite number > 0 or None", self.time_limit_minutes)
+        if not 0 < self.gamma <= 1:
+            raise _bad("gamma", "in (0, 1]", self.gamma)
+        if not self.net_arch or any(isinstance(n, bool) or not isinstance(n, int) or n < 1 for n in self.net_arch):
+            raise _bad("net_arch", "one or more layer sizes >= 1", self.net_arch)
+        object.__setattr__(self, "net_arch", tuple(self.net_arch))
+        if not (math.isfinite(self.target_kl) and self.target_kl >= 0):
+            raise _bad("target_kl", "a finite number >= 0", self.target_kl)
+        if not math.isfinite(self.log_std_init):
+            raise _bad("log_std_init", "a finite number", self.log_std_init)
+        if not isinstance(self.perturbation, Perturbation):
+            raise _bad("perturbation", "a Perturbation", self.perturbation)
+        if not isinstance(self.residual_scales, ResidualScales):
+            raise _bad("residual_scales", "a ResidualScales", self.residual_scales)
+        batch_size = self.batch_size if self.batch_size is not None else DEFAULTS[self.algo]["batch_size"]
+        rollout = self.n_steps * self.n_envs
+        if isinstance(batch_size, bool) or not isinstance(batch_size, int) or batch_size < 2 or (
+                self.algo == "ppo" and rollout % batch_size):
+            allowed = f"an integer >= 2{f' dividing n-steps * n-envs = {rollout}' if self.algo == 'ppo' else ''}"
+            raise _bad("batch_size", allowed, batch_size)
+        learning_rate = self.learning_rate if self.learning_rate is not None else DEFAULTS[self.algo]["learning_rate"]
+        if not (math.isfinite(learning_rate) and learning_rate > 0):
+            raise _bad("learning_rate", "a finite number > 0", learning_rate)
+        self._ent_coef()  # validates it
+
+    def _ent_coef(self) -> float | str:
+        value = self.ent_coef if self.ent_coef is not None else DEFAULTS[self.algo]["ent_coef"]
+        if self.algo == "sac" and isinstance(value, str) and (value == "auto" or value.startswith("auto_")):
+            return value
+        try:
+            number = float(value)
+        except (TypeError, ValueError):
+            number = math.nan
+        if not (math.isfinite(number) and number >= 0):
+            raise _bad("ent_coef", f"a number >= 0{' or auto[_INIT]' if self.algo == 'sac' else ''}", value)
+        return number
+
+    def resolved(self) -> TrainConfig:
+        """This config with the algorithm's defaults in place of None (``ent_coef`` a float or ``auto...``)."""
+        d = DEFAULTS[self.algo]
+        return dataclasses.replace(
+            self,
+            out=Path(self.out) if self.out is not None else Path("out") / f"residual_{self.algo}",
+            batch_size=self.batch_size if self.batch_size is not None else d["batch_size"],
+            learning_rate=self.learning_rate if self.learning_rate is not None else d["learning_rate"],
+            ent_coef=self._ent_coef(),
+        )
+
+
+# ---------------------------------------------------------------------------------------------------- callbacks
+@cache
+def _callbacks():
+    """The callback classes (defined on first use, so that stable-baselines3 is imported only when training)."""
+    from stable_baselines3.common.callbacks import BaseCallback, EvalCallback
+
+    class WallClockLimit(BaseCallback):
+        """Stops training once ``seconds`` have passed since ``t0``."""
+
+        def __init__(self, seconds: float, t0: float) -> None:
+            super().__init__()
+            self.seconds, self.t0, self.reached = seconds, t0, False
+
+        def _on_step(self) -> bool:
+            if time.perf_counter() - self.t0 >= self.seconds:
+                self.reached = True
+                return False
+            return True
+
+    class SeededEvalCallback(EvalCallback):
+        """``EvalCallback`` on the same scenes every time (seeds ``eval_seed``, ``eval_seed`` + 1, ...); keeps the
+        history of success rates."""
+
+        def __init__(self, *args: Any, eval_seed: int, **kwargs: Any) -> None:
+            super().__init__(*args, **kwargs)
+            self.eval_seed = eval_seed
+            self.history: list[dict[str, float]] = []
+
+        def _on_step(self) -> bool:
+            evaluating = self.eval_freq > 0 and self.n_calls % self.eval_freq == 0
+            if evaluating:
+                self.eval_env.seed(self.eval_seed)
+            t0 = time.perf_counter()
+            result = super()._on_step()
+            if evaluating:
+                rate = float(np.mean(self._is_success_buffer)) if self._is_success_buffer else math.nan
+                self.history.append({"timesteps": int(self.num_timesteps), "success_rate": rate,
+                                     "mean_return": float(self.last_mean_reward),
+                                     "wall_time_s": time.perf_counter() - t0})
+            return result
+
+    return WallClockLimit, SeededEvalCallback
+
+
+def init_action_head(model: Any, algo: str, log_std_init: float, head: str) -> None:
+    """The initial residual near zero (``scripts/train_residual.py``'s docstring): ``head`` ``"zero"`` zeroes the
+    action mean layer (the initial deterministic policy is the expert exactly), ``"ortho"`` keeps (PPO) or sets
+    (SAC) stable-baselines3's orthogonal init with gain 0.01; SAC's log-std layer starts at ``log_std_init``."""
+    import torch
+
+    zero = head == "zero"
+    with torch.no_grad():
+        if algo == "ppo":
+            action_net = model.policy.action_net
+            if zero:
+                action_net.weight.zero_()
+                action_net.bias.zero_()
+        else:
+            actor = model.actor
+            if zero:
+                actor.mu.weight.zero_()
+            else:
+                torch.nn.init.orthogonal_(actor.mu.weight, gain=0.01)
+            actor.mu.bias.zero_()
+            actor.log_std.weight.zero_()
+            actor.log_std.bias.fill_(log_std_init)
+
+
+def final_eval(model: Any, eval_env: Any, n: int, seed: int) -> dict[str, Any]:
+    """``n`` deterministic episodes on seeds ``seed``, ``seed`` + 1, ... (the training's observation statistics):
+    successes with a 95% Wilson interval, mean return and length."""
+    from stable_baselines3.common.evaluation import evaluate_policy
+    from stable_baselines3.common.vec_env import sync_envs_normalization
+
+    sync_envs_normalization(model.get_env(), eval_env)
+    eval_env.seed(seed)
+    successes: list[bool] = []
+
+    def collect(local: dict[str, Any], _globals: dict[str, Any]) -> None:
+        if local["done"]:
+            successes.append(bool(local["info"].get("is_success", False)))
+
+    rewards, lengths = evaluate_policy(model, eval_env, n_eval_episodes=n, deterministic=True,
+                                       return_episode_rewards=True, callback=collect)
+    ok = sum(successes)
+    lo, hi = wilson_interval(ok, len(successes))
+    return {"episodes": len(successes), "seeds": list(range(seed, seed + n)), "successes": ok,
+            "success_rate": ok / max(len(successes), 1), "success_ci95": [lo, hi],
+            "mean_return": float(np.mean(rewards)), "mean_episode_length": float(np.mean(lengths))}
+
+
+# ---------------------------------------------------------------------------------------------------- the run
+def train(config: TrainConfig, *, started_at: float | None = None) -> dict[str, Any]:
+    """Train, save the model and statistics, evaluate, write ``summary.json``; returns the summary.
+
+    ``started_at`` (``time.perf_counter()``, default now) is when the run began: the time limit counts from it.
+    Ctrl-C stops training and still saves. Prints progress lines to stdout.
+    """
+    t_start = time.perf_counter() if started_at is None else started_at
+    c = config.resolved()
+    out = c.out
+    out.mkdir(parents=True, exist_ok=True)
+
+    import torch
+    from stable_baselines3 import PPO, SAC
+    from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecNormalize
+
+    torch.set_num_threads(1)
+    WallClockLimit, SeededEvalCallback = _callbacks()
+    perturbation, scales = c.perturbation, c.residual_scales
+    factory = make_env("residual", perturbation, seed=c.seed, seeds="random", residual_scales=scales)
+    if c.n_envs > 1:
+        venv = SubprocVecEnv([factory] * c.n_envs, start_method=c.start_method)
+    else:
+        venv = DummyVecEnv([factory])
+    venv = VecNormalize(venv, norm_obs=True, norm_reward=True, clip_obs=10.0, gamma=c.gamma)
+    eval_env = None
+    if c.eval_episodes > 0:
+        eval_factory = make_env("residual", perturbation, seed=c.eval_seed, seeds="consecutive",
+                                max_episode_steps=c.eval_max_steps, residual_scales=scales)
+        eval_env = VecNormalize(DummyVecEnv([eval_factory]), training=False, norm_obs=True, norm_reward=False,
+                                clip_obs=10.0, gamma=c.gamma)
+
+    net = list(c.net_arch)
+    if c.algo == "ppo":
+        hyper = dict(n_steps=c.n_steps, batch_size=c.batch_size, n_epochs=c.n_epochs, learning_rate=c.learning_rate,
+                     gamma=c.gamma, gae_lambda=0.95, clip_range=0.2, ent_coef=c.ent_coef, vf_coef=0.5,
+                     max_grad_norm=0.5, target_kl=c.target_kl if c.target_kl > 0 else None,
+                     policy_kwargs=dict(net_arch=dict(pi=net, vf=net), log_std_init=c.log_std_init,
+                                        ortho_init=True, activation_fn=torch.nn.Tanh))
+        model = PPO("MlpPolicy", venv, seed=c.seed, device="cpu", verbose=c.verbose, **hyper)
+    else:
+        act_dim = venv.action_space.shape[0]
+        # the entropy of the initial Gaussian (the tanh squash is ~identity near zero)
+        target_entropy = float(act_dim * (c.log_std_init + 0.5 * math.log(2 * math.pi * math.e)))
+        hyper = dict(buffer_size=c.buffer_size, batch_size=c.batch_size, learning_rate=c.learning_rate,
+                     gamma=c.gamma, tau=0.005, train_freq=1, gradient_steps=1, learning_starts=0,
+                     ent_coef=c.ent_coef, target_entropy=target_entropy, policy_kwargs=dict(net_arch=net))
+        model = SAC("MlpPolicy", venv, seed=c.seed, device="cpu", verbose=c.verbose, **hyper)
+    init_action_head(model, c.algo, c.log_std_init, c.action_head)
+
+    callbacks = []
+    if c.checkpoint_freq > 0:
+        callbacks.append(CheckpointCallback(save_freq=max(c.checkpoint_freq // c.n_envs, 1),
+                                            save_path=str(out / "checkpoints"), name_prefix="rl_model",
+                                            save_vecnormalize=True))
+    eval_cb = None
+    if eval_env is not None and c.eval_freq > 0:
+        eval_cb = SeededEvalCallback(eval_env, eval_seed=c.eval_seed, n_eval_episodes=c.eval_episodes,
+                                     eval_freq=max(c.eval_freq // c.n_envs, 1), log_path=str(out / "eval"),
+                                     deterministic=True, verbose=c.verbose)
+        callbacks.append(eval_cb)
+    clock = None
+    if c.time_limit_minutes is not None:
+        clock = WallClockLimit(60.0 * c.time_limit_minutes, t_start)
+        callbacks.append(clock)
+
+    print(f"training {c.algo.upper()} on residual mode: {c.n_envs} envs, up to {c.total_timesteps} steps"
+          f"{f' or {c.time_limit_minutes:g} min' if clock else ''}, perturbation "
+          f"{perturbation_dict(perturbation) if perturbation.active else 'none'}, out {out}", flush=True)
+    stopped_by = "total_timesteps"
+    t_train = time.perf_counter()
+    try:
+        model.learn(total_timesteps=c.total_timesteps, callback=CallbackList(callbacks), progress_bar=False)
+    except KeyboardInterrupt:
+        stopped_by = "interrupt"
+    if clock is not None and clock.reached:
+        stopped_by = "time_limit"
+    train_wall = time.perf_counter() - t_train
+    model.save(out / "model.zip")
+    venv.save(str(out / "vecnormalize.pkl"))
+    print(f"stopped by {stopped_by} after {model.num_timesteps} steps, {train_wall:.1f} s of training; "
+          f"saved {out / 'model.zip'} and {out / 'vecnormalize.pkl'}", flush=True)
+
+    final = None
+    if eval_env is not None:
+        final = final_eval(model, eval_env, c.eval_episodes, c.eval_seed)
+        print(f"final evaluation: {final['successes']}/{final['episodes']} successes, "
+              f"return {final['mean_return']:.2f}, length {final['mean_episode_length']:.0f}", flush=True)
+    summary = {
+        "algo": c.algo,
+        "action_mode": "residual",
+        "seed": c.seed,
+        "n_envs": c.n_envs,
+        "total_timesteps_requested": c.total_timesteps,
+        "timesteps": int(model.num_timesteps),
+        "stopped_by": stopped_by,
+        "time_limit_minutes": c.time_limit_minutes,
+        "train_wall_time_s": train_wall,
+        "wall_time_s": time.perf_counter() - t_start,
+        "steps_per_s": model.num_timesteps / train_wall if train_wall > 0 else math.nan,
+        "hyperparameters": {k: v for k, v in hyper.items() if k != "policy_kwargs"}
+        | {"net_arch": net, "log_std_init": c.log_std_init, "action_head": c.action_head},
+        "perturbation": perturbation_dict(perturbation),
+        "residual_scales": dataclasses.asdict(scales),
+        "eval_seed": c.eval_seed,
+        "evaluations": eval_cb.history if eval_cb is not None else [],
+        "final_eval": final,
+        "model": str(out / "model.zip"),
+        "vecnormalize": str(out / "vecnormalize.pkl"),
+    }
+    write_json(out / "summary.json", summary)
+    venv.close()
+    if eval_env is not None:
+        eval_env.close()
+    return summary

@@ -3,7 +3,8 @@
     python scripts/benchmark_env.py [--modes residual task torque] [--episodes 1] [--seed 0] [--json out.json]
 
 Each mode runs the scripted expert (``ScriptedExpert``; residual: the zero action) for whole episodes from
-``--seed`` (scene randomisation on) and times every ``env.step`` (the policy's own time is not counted: the
+``--seed`` (scene randomisation on; episode i is ``reset(seed=SEED + i)``, run by
+``g1_locomanip_env.rollout.rollout``) and times every ``env.step`` (the policy's own time is not counted: the
 expert's action is computed outside the timed call, except in torque mode where the expert's QP is the action).
 Reports steps per second over the episodes (total steps / total step time), the median step time, the
 simulated-to-wall-clock ratio and the episode outcome. At the default 50 Hz, 100 steps/s is 2x real time.
@@ -13,10 +14,8 @@ Run it on a quiet machine, one process: it measures one core.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
-import time
 from pathlib import Path
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
@@ -24,29 +23,21 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 import gymnasium as gym  # noqa: E402
 import numpy as np  # noqa: E402
 
-import g1_locomanip_env  # noqa: E402, F401
-from g1_locomanip_env import ACTION_MODES, ENV_ID, ScriptedExpert  # noqa: E402
+from g1_locomanip_env import ACTION_MODES, ENV_ID  # noqa: E402
+from g1_locomanip_env.cli import non_negative_int, positive_int, write_json  # noqa: E402
+from g1_locomanip_env.policies import PolicySpec, make_policy  # noqa: E402
+from g1_locomanip_env.rollout import rollout  # noqa: E402
 
 
 def run_mode(mode: str, episodes: int, seed: int, max_steps: int | None) -> dict:
-    env = gym.make(ENV_ID, action_mode=mode, randomize_scene=True)
-    step_s: list[float] = []
-    outcomes = []
-    for i in range(episodes):
-        obs, info = env.reset(seed=seed + i)
-        expert = ScriptedExpert(env)
-        n = 0
-        while True:
-            action = expert.act(obs, info)
-            t0 = time.perf_counter()
-            obs, _, terminated, truncated, info = env.step(action)
-            step_s.append(time.perf_counter() - t0)
-            n += 1
-            if terminated or truncated or (max_steps is not None and n >= max_steps):
-                break
-        outcomes.append({"seed": seed + i, "steps": n, "success": bool(info["success"]),
-                         "fallen": bool(info["fallen"]), "phase": info["phase"]})
+    """Steps per second of the scripted expert's episodes in ``mode`` (only ``env.step`` is timed)."""
+    limit = gym.spec(ENV_ID).max_episode_steps
+    env = gym.make(ENV_ID, action_mode=mode, randomize_scene=True,
+                   max_episode_steps=limit if max_steps is None else min(max_steps, limit))
+    expert = make_policy(PolicySpec(kind="expert"))
+    runs = [rollout(env, expert, seed + i, time_steps=True) for i in range(episodes)]
     env.close()
+    step_s = np.concatenate([r.step_times_s for r in runs])
     dt = env.unwrapped.control_dt
     total = float(np.sum(step_s))
     return {
@@ -56,22 +47,22 @@ def run_mode(mode: str, episodes: int, seed: int, max_steps: int | None) -> dict
         "step_ms_p99": float(np.percentile(step_s, 99) * 1e3),
         "real_time_factor": len(step_s) * dt / total,
         "control_dt_s": dt,
-        "episodes": outcomes,
+        "episodes": [{"seed": r.summary.seed, "steps": r.summary.steps, "success": r.summary.success,
+                      "fallen": r.summary.fell, "phase": r.summary.final_phase} for r in runs],
     }
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--modes", nargs="+", choices=ACTION_MODES, default=list(ACTION_MODES))
-    parser.add_argument("--episodes", type=int, default=1, help="whole episodes per mode (default 1)")
-    parser.add_argument("--seed", type=int, default=0, help="first reset seed (default 0: the nominal scene)")
-    parser.add_argument("--max-steps", type=int, default=None, help="cut each episode at this many steps")
+    parser.add_argument("--episodes", type=positive_int("--episodes"), default=1,
+                        help="whole episodes per mode (default 1)")
+    parser.add_argument("--seed", type=non_negative_int("--seed"), default=0,
+                        help="first reset seed (default 0: the nominal scene)")
+    parser.add_argument("--max-steps", type=positive_int("--max-steps"), default=None,
+                        help="cut each episode at this many steps")
     parser.add_argument("--json", type=Path, default=None)
     args = parser.parse_args(argv)
-    if args.episodes < 1:
-        parser.error(f"--episodes must be >= 1, got {args.episodes}")
-    if args.max_steps is not None and args.max_steps < 1:
-        parser.error(f"--max-steps must be >= 1, got {args.max_steps}")
 
     results = {}
     print(f"{'mode':<10}{'steps':>7}{'steps/s':>10}{'median ms':>11}{'p99 ms':>9}{'x real':>8}  outcome")
@@ -83,8 +74,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{mode:<10}{r['steps']:>7}{r['steps_per_s']:>10.1f}{r['step_ms_median']:>11.2f}"
               f"{r['step_ms_p99']:>9.2f}{r['real_time_factor']:>8.2f}  {outcome}")
     if args.json:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps({"env_id": ENV_ID, "modes": results}, indent=2))
+        write_json(args.json, {"env_id": ENV_ID, "modes": results})
     return 0
 
 

@@ -30,7 +30,16 @@ from g1_locomanip_env.layers import ResidualScales
 from g1_locomanip_env.rl import make_env
 from g1_locomanip_env.stats import wilson_interval
 
-__all__ = ["ACTION_HEADS", "ALGOS", "DEFAULTS", "TrainConfig", "final_eval", "init_action_head", "train"]
+__all__ = [
+    "ACTION_HEADS",
+    "ALGOS",
+    "DEFAULTS",
+    "START_METHODS",
+    "TrainConfig",
+    "final_eval",
+    "init_action_head",
+    "train",
+]
 
 ALGOS = ("ppo", "sac")
 ACTION_HEADS = ("zero", "ortho")
@@ -41,9 +50,9 @@ DEFAULTS: dict[str, dict[str, Any]] = {
 }
 
 
-def _default_start_method() -> str:
-    methods = multiprocessing.get_all_start_methods()
-    return "fork" if "fork" in methods else methods[0]
+#: ``SubprocVecEnv`` start methods on this platform; the default is fork where available (starts in ~1 s;
+#: forkserver re-imports torch in every env process)
+START_METHODS = tuple(multiprocessing.get_all_start_methods())
 
 
 def _bad(name: str, allowed: str, value: Any) -> ValueError:
@@ -68,7 +77,7 @@ class TrainConfig:
     n_envs: int = 2
     seed: int = 0
     out: Path | None = None
-    start_method: str = field(default_factory=_default_start_method)
+    start_method: str = "fork" if "fork" in START_METHODS else START_METHODS[0]
     # hyperparameters
     n_steps: int = 2048
     batch_size: int | None = None
@@ -97,9 +106,8 @@ class TrainConfig:
             raise _bad("algo", f"one of {list(ALGOS)}", self.algo)
         if self.action_head not in ACTION_HEADS:
             raise _bad("action_head", f"one of {list(ACTION_HEADS)}", self.action_head)
-        methods = multiprocessing.get_all_start_methods()
-        if self.start_method not in methods:
-            raise _bad("start_method", f"one of {methods}", self.start_method)
+        if self.start_method not in START_METHODS:
+            raise _bad("start_method", f"one of {list(START_METHODS)}", self.start_method)
         for name, low in (("total_timesteps", 1), ("n_envs", 1), ("n_steps", 1), ("n_epochs", 1),
                           ("buffer_size", 1), ("eval_freq", 0), ("eval_episodes", 0), ("eval_seed", 0),
                           ("checkpoint_freq", 0), ("seed", 0)):

@@ -55,6 +55,7 @@ from g1_locomanip_env.policies import ALGOS, BUILTIN_POLICIES, PolicySpec, model
 
 
 def main(argv: list[str] | None = None) -> int:
+    d = EvalConfig()  # the defaults
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--policy", nargs="+", type=argtype(resolve_policy, "--policy"), required=True,
                         metavar="POLICY", help="one or more of expert, zero, random, or a model zip / run directory")
@@ -62,10 +63,10 @@ def main(argv: list[str] | None = None) -> int:
                         help="episodes per policy (default 10)")
     parser.add_argument("--seed", type=non_negative_int("--seed"), default=0,
                         help="episode i uses reset seed SEED + i (default 0)")
-    parser.add_argument("--action-mode", choices=list(ACTION_MODES), default="residual", help="default residual")
+    parser.add_argument("--action-mode", choices=list(ACTION_MODES), default=d.action_mode, help="default residual")
     parser.add_argument("--algo", choices=("auto", *ALGOS), default="auto",
                         help="algorithm of model policies (default: read from the zip)")
-    parser.add_argument("--max-steps", type=positive_int("--max-steps"), default=None, metavar="N",
+    parser.add_argument("--max-steps", type=positive_int("--max-steps"), default=d.max_steps, metavar="N",
                         help="truncate episodes after N steps (default: the env's 3000-step time limit)")
     parser.add_argument("--workers", type=positive_int("--workers"), default=2,
                         help="parallel processes, one core each (default 2; 1: in this process)")

@@ -39,7 +39,6 @@ import os
 os.environ.setdefault("OMP_NUM_THREADS", "1")  # before numpy / torch: one core per process
 
 import argparse  # noqa: E402
-import multiprocessing  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
@@ -55,62 +54,62 @@ from g1_locomanip_env.cli import (  # noqa: E402
     positive_int,
     residual_scales_from_args,
 )
-from g1_locomanip_env.training import ACTION_HEADS, ALGOS, TrainConfig, train  # noqa: E402
+from g1_locomanip_env.training import ACTION_HEADS, ALGOS, START_METHODS, TrainConfig, train  # noqa: E402
 
 
 def main(argv: list[str] | None = None) -> int:
     t_start = time.perf_counter()  # the time limit counts from here
+    d = TrainConfig()  # the defaults
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--algo", choices=ALGOS, default="ppo", help="default ppo")
-    parser.add_argument("--total-timesteps", type=positive_int("--total-timesteps"), default=1_000_000,
+    parser.add_argument("--algo", choices=ALGOS, default=d.algo, help="default ppo")
+    parser.add_argument("--total-timesteps", type=positive_int("--total-timesteps"), default=d.total_timesteps,
                         help="env steps in all (default 1e6)")
-    parser.add_argument("--time-limit-minutes", type=positive_float("--time-limit-minutes"), default=None,
-                        help="stop cleanly after this much wall time (default: none)")
-    parser.add_argument("--n-envs", type=positive_int("--n-envs"), default=2,
+    parser.add_argument("--time-limit-minutes", type=positive_float("--time-limit-minutes"),
+                        default=d.time_limit_minutes, help="stop cleanly after this much wall time (default: none)")
+    parser.add_argument("--n-envs", type=positive_int("--n-envs"), default=d.n_envs,
                         help="parallel envs, SubprocVecEnv if > 1 (default 2)")
-    parser.add_argument("--seed", type=non_negative_int("--seed"), default=0,
+    parser.add_argument("--seed", type=non_negative_int("--seed"), default=d.seed,
                         help="seeds torch, the policy's noise and the scene streams")
     parser.add_argument("--out", type=Path, default=None, help="output directory (default out/residual_ALGO)")
-    methods = multiprocessing.get_all_start_methods()
-    parser.add_argument("--start-method", choices=methods, default="fork" if "fork" in methods else methods[0],
+    parser.add_argument("--start-method", choices=START_METHODS, default=d.start_method,
                         help="SubprocVecEnv start method (default fork where available: starts in ~1 s; forkserver "
                              "re-imports torch in every env process)")
     hp = parser.add_argument_group("hyperparameters")
-    hp.add_argument("--n-steps", type=positive_int("--n-steps"), default=2048,
+    hp.add_argument("--n-steps", type=positive_int("--n-steps"), default=d.n_steps,
                     help="PPO: steps per env per rollout (default 2048: with 2 envs about two episodes)")
-    hp.add_argument("--batch-size", type=positive_int("--batch-size"), default=None,
+    hp.add_argument("--batch-size", type=positive_int("--batch-size"), default=d.batch_size,
                     help="minibatch (default 256; PPO: divides n-steps*n-envs)")
-    hp.add_argument("--n-epochs", type=positive_int("--n-epochs"), default=10,
+    hp.add_argument("--n-epochs", type=positive_int("--n-epochs"), default=d.n_epochs,
                     help="PPO: epochs per rollout (default 10)")
-    hp.add_argument("--learning-rate", type=positive_float("--learning-rate"), default=None,
+    hp.add_argument("--learning-rate", type=positive_float("--learning-rate"), default=d.learning_rate,
                     help="default PPO 3e-5, SAC 3e-4")
-    hp.add_argument("--gamma", type=positive_float("--gamma"), default=0.99,
+    hp.add_argument("--gamma", type=positive_float("--gamma"), default=d.gamma,
                     help="discount, in (0, 1] (default 0.99; also VecNormalize's)")
-    hp.add_argument("--log-std-init", type=finite_float("--log-std-init"), default=-4.0,
+    hp.add_argument("--log-std-init", type=finite_float("--log-std-init"), default=d.log_std_init,
                     help="initial log std of the actions (default -4)")
-    hp.add_argument("--action-head", choices=ACTION_HEADS, default="zero",
+    hp.add_argument("--action-head", choices=ACTION_HEADS, default=d.action_head,
                     help="initial action mean layer: zero (the initial deterministic policy is the expert exactly; "
                          "default) or stable-baselines3's orthogonal init with gain 0.01")
-    hp.add_argument("--target-kl", type=non_negative_float("--target-kl"), default=0.02,
+    hp.add_argument("--target-kl", type=non_negative_float("--target-kl"), default=d.target_kl,
                     help="PPO: stop a rollout's epochs past this KL (default 0.02; 0: no limit)")
-    hp.add_argument("--ent-coef", default=None,
+    hp.add_argument("--ent-coef", default=d.ent_coef,
                     help="entropy coefficient, >= 0 (SAC also auto or auto_INIT; default PPO 0, SAC auto_0.01)")
-    hp.add_argument("--net-arch", type=positive_int("--net-arch"), nargs="+", default=[64, 64],
+    hp.add_argument("--net-arch", type=positive_int("--net-arch"), nargs="+", default=list(d.net_arch),
                     help="hidden layers (default 64 64)")
-    hp.add_argument("--buffer-size", type=positive_int("--buffer-size"), default=200_000,
+    hp.add_argument("--buffer-size", type=positive_int("--buffer-size"), default=d.buffer_size,
                     help="SAC: replay buffer (default 2e5)")
     ev = parser.add_argument_group("evaluation and checkpoints")
-    ev.add_argument("--eval-freq", type=non_negative_int("--eval-freq"), default=20_000,
+    ev.add_argument("--eval-freq", type=non_negative_int("--eval-freq"), default=d.eval_freq,
                     help="evaluate every N env steps (0: only at the end)")
-    ev.add_argument("--eval-episodes", type=non_negative_int("--eval-episodes"), default=2,
+    ev.add_argument("--eval-episodes", type=non_negative_int("--eval-episodes"), default=d.eval_episodes,
                     help="episodes per evaluation (0: none; default 2)")
-    ev.add_argument("--eval-seed", type=non_negative_int("--eval-seed"), default=0,
+    ev.add_argument("--eval-seed", type=non_negative_int("--eval-seed"), default=d.eval_seed,
                     help="evaluation scenes: seeds EVAL_SEED, +1, ... (default 0)")
-    ev.add_argument("--eval-max-steps", type=positive_int("--eval-max-steps"), default=None,
+    ev.add_argument("--eval-max-steps", type=positive_int("--eval-max-steps"), default=d.eval_max_steps,
                     help="truncate evaluation episodes (default: 3000)")
-    ev.add_argument("--checkpoint-freq", type=non_negative_int("--checkpoint-freq"), default=50_000,
+    ev.add_argument("--checkpoint-freq", type=non_negative_int("--checkpoint-freq"), default=d.checkpoint_freq,
                     help="checkpoint every N env steps (0: none)")
-    ev.add_argument("--verbose", type=int, default=1, help="stable-baselines3 verbosity (default 1)")
+    ev.add_argument("--verbose", type=int, default=d.verbose, help="stable-baselines3 verbosity (default 1)")
     add_perturbation_args(parser)
     add_residual_args(parser)
     args = parser.parse_args(argv)

@@ -159,10 +159,21 @@ def test_rerun_resumes_and_ignores_leftover_temporaries(residual, tmp_path):
     _assert_same_episodes(_dataset(residual[0]), _dataset(out), exact=False, skip=TIMING)
 
 
+def _group_exits(pgid: int, timeout_s: float) -> bool:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        try:
+            os.killpg(pgid, 0)
+        except ProcessLookupError:
+            return True
+        time.sleep(0.05)
+    return False
+
+
 def test_ctrl_c_keeps_finished_episodes_and_a_rerun_completes(tmp_path):
     """The script in a terminal's process group, two worker processes: Ctrl-C reaches all of them."""
     out = tmp_path / "interrupted"
-    args = ["--episodes", "3", "--workers", "2", "--seed", str(SEED), "--max-steps", "100", "--out", str(out)]
+    args = ["--episodes", "3", "--workers", "2", "--seed", str(SEED), "--max-steps", "60", "--out", str(out)]
     proc = subprocess.Popen([sys.executable, str(SCRIPT), *args], start_new_session=True,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
@@ -177,17 +188,16 @@ def test_ctrl_c_keeps_finished_episodes_and_a_rerun_completes(tmp_path):
             proc.wait()
     assert proc.returncode == 130, err
     assert "interrupted" in err and "Traceback" not in err
-    with pytest.raises(ProcessLookupError):  # the workers are gone too
-        os.killpg(proc.pid, 0)
+    assert _group_exits(proc.pid, timeout_s=10)  # the workers are gone too (the resource tracker a moment later)
     assert f"of 3 episodes are staged in {out / 'episodes'}" in err
     staged = sorted((out / "episodes").iterdir())
     assert 1 <= len(staged) <= 2 and all(p.suffix == ".npz" for p in staged)  # no *.tmp
     for path in staged:
         arrays, infos, _ = read_episode(path)
-        assert arrays["actions"].shape == (100, 9) and infos["phase"].shape == (101,)
+        assert arrays["actions"].shape == (60, 9) and infos["phase"].shape == (61,)
     assert not (out / DATASET_ID).exists()
 
-    summary = _collect(out, episodes=3, max_steps=100)
+    summary = _collect(out, episodes=3, max_steps=60)
     assert summary["resumed_episodes"] == len(staged) and summary["collected_episodes"] == 3 - len(staged)
     assert _dataset(out).total_episodes == 3 and _seeds(_dataset(out)) == [SEED, SEED + 1, SEED + 2]
 

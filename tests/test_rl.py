@@ -56,13 +56,12 @@ def test_train_writes_model_statistics_checkpoints_and_summary(trained):
     assert detect_algo(trained / "model.zip") == "ppo"
 
 
-@pytest.mark.slow  # ~5 s: two worker processes import torch
 def test_evaluate_a_trained_model_and_its_checkpoint(trained):
     checkpoint = trained / "checkpoints" / "rl_model_64_steps.zip"
     assert vecnormalize_for(checkpoint) == trained / "checkpoints" / "rl_model_vecnormalize_64_steps.pkl"
     specs = {str(trained / "model.zip"): policy_spec(str(trained)), str(checkpoint): policy_spec(str(checkpoint))}
     assert all(s.kind == "model" and s.algo == "ppo" for s in specs.values())
-    episodes = evaluate(specs, [3, 4], EvalConfig(max_steps=20), workers=2, progress=False)
+    episodes = evaluate(specs, [3, 4], EvalConfig(max_steps=20), workers=1, progress=False)
     assert list(episodes) == list(specs)
     for label, spec in specs.items():
         block = summarize(label, spec, episodes[label])
@@ -76,9 +75,15 @@ def test_evaluate_a_trained_model_and_its_checkpoint(trained):
         assert block["qp_failures"] == sum(e["qp_failures"] for e in records)
         assert block["mean_return"] == pytest.approx(np.mean([e["return"] for e in records]))
         assert block["mean_episode_length"] == 20
-    # the workers' episodes are those of this process
-    in_process = evaluate(specs, [4], EvalConfig(max_steps=20), workers=1, progress=False)
-    assert all(_no_wall(in_process[label]) == _no_wall(episodes[label][1:]) for label in specs)
+
+
+@pytest.mark.slow  # ~5 s: the two worker processes import torch
+def test_model_episodes_do_not_depend_on_the_workers(trained):
+    checkpoint = trained / "checkpoints" / "rl_model_64_steps.zip"
+    specs = {"model": policy_spec(str(trained)), "checkpoint": policy_spec(str(checkpoint))}
+    in_workers = evaluate(specs, [3, 4], EvalConfig(max_steps=20), workers=2, progress=False)
+    in_process = evaluate(specs, [3, 4], EvalConfig(max_steps=20), workers=1, progress=False)
+    assert all(_no_wall(in_workers[label]) == _no_wall(in_process[label]) for label in specs)
 
 
 def test_a_model_policy_acts_on_normalised_observations(trained):

@@ -44,8 +44,9 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
+from gymnasium.envs.registration import load_env_creator
 
-from g1_locomanip_env import ACTION_MODES, ENV_ID, G1LocoManipEnv
+from g1_locomanip_env import ACTION_MODES, ENV_ID
 from g1_locomanip_env.parallel import echo, run_parallel
 from g1_locomanip_env.policies import PolicySpec, make_policy
 from g1_locomanip_env.rollout import Trajectory, rollout
@@ -121,9 +122,10 @@ class CollectRequest:
 def env_config(action_mode: str, nominal: bool, max_steps: int | None) -> dict[str, Any]:
     """How the env is made: ``gym.make(env_id, max_episode_steps=..., **env_kwargs)`` (JSON, stored per episode)."""
     kwargs: dict[str, Any] = {"action_mode": action_mode, "randomize_scene": not nominal}
-    if "qp_timing" in inspect.signature(G1LocoManipEnv.__init__).parameters:
+    spec = gym.spec(ENV_ID)
+    if "qp_timing" in inspect.signature(load_env_creator(spec.entry_point)).parameters:
         kwargs["qp_timing"] = True  # qp_solve_ms / qp_solve_ms_max in the infos
-    max_episode_steps = max_steps if max_steps is not None else gym.spec(ENV_ID).max_episode_steps
+    max_episode_steps = max_steps if max_steps is not None else spec.max_episode_steps
     return {"env_id": ENV_ID, "max_episode_steps": max_episode_steps, "env_kwargs": kwargs}
 
 
@@ -183,14 +185,20 @@ def read_episode(path: Path) -> tuple[dict[str, np.ndarray], dict[str, np.ndarra
 _WORKER: dict[str, Any] = {}
 
 
+def _close_worker_env() -> None:
+    """Close the env this process keeps (it ran the jobs inline)."""
+    if "env" in _WORKER:
+        _WORKER["env"].close()
+    _WORKER.clear()
+
+
 def _collect_job(job: tuple[int, dict[str, Any], str], report: Callable[[int], None]) -> dict[str, Any]:
     """In a worker: the expert's episode of ``seed`` (on the worker's env, made once per config), staged at
     ``path``; returns its summary."""
     seed, config, path = job
     key = json.dumps(config, sort_keys=True)
     if _WORKER.get("key") != key:
-        if "env" in _WORKER:
-            _WORKER["env"].close()
+        _close_worker_env()
         _WORKER.update(key=key, env=_make_env(config))
     episode = rollout(_WORKER["env"], make_policy(_EXPERT), seed, record=True, progress=report)
     s, t = episode.summary, episode.trajectory
@@ -405,8 +413,12 @@ def collect(request: CollectRequest, *, progress: bool = True) -> dict[str, Any]
             t_collect = time.perf_counter()
             if missing:
                 jobs = [(s, config, str(staged_path(staging, s))) for s in missing]
-                run_parallel(_collect_job, jobs, workers=workers, on_result=on_result, desc="episodes", unit="ep",
-                             label=lambda job: f"seed {job[0]}", already_done=len(done), progress=progress)
+                try:
+                    run_parallel(_collect_job, jobs, workers=workers, on_result=on_result, desc="episodes",
+                                 unit="ep", label=lambda job: f"seed {job[0]}", already_done=len(done),
+                                 progress=progress)
+                finally:
+                    _close_worker_env()
             collect_wall = time.perf_counter() - t_collect
             t_build = time.perf_counter()
             path = build_dataset(out, request.dataset_id, seeds, config)

@@ -95,6 +95,14 @@ def episode_record(s: EpisodeSummary) -> dict[str, Any]:
 _CACHE: dict[Any, Any] = {}
 
 
+def _close_cache() -> None:
+    """Close the envs this process keeps (it ran the jobs inline)."""
+    for key, value in _CACHE.items():
+        if key[0] == "env":
+            value.close()
+    _CACHE.clear()
+
+
 def _env(config: EvalConfig):
     key = ("env", config)
     if key not in _CACHE:
@@ -146,8 +154,11 @@ def evaluate(
         if on_episode is not None:
             on_episode(job[0], record, done, len(jobs))
 
-    records = run_parallel(_episode_job, jobs, workers=workers, on_result=on_result, desc="episodes", unit="ep",
-                           label=lambda job: f"{job[0]} seed {job[2]}", progress=progress)
+    try:
+        records = run_parallel(_episode_job, jobs, workers=workers, on_result=on_result, desc="episodes", unit="ep",
+                               label=lambda job: f"{job[0]} seed {job[2]}", progress=progress)
+    finally:
+        _close_cache()
     out: dict[str, list[dict[str, Any]]] = {label: [] for label in specs}
     for job, record in zip(jobs, records, strict=True):
         out[job[0]].append(record)

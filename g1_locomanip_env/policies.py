@@ -29,6 +29,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from g1_locomanip_env.rollout import Policy
+from g1_locomanip_env.scripted import ScriptedExpert
 
 __all__ = [
     "ALGOS",
@@ -77,8 +78,6 @@ class PolicySpec:
 # ---------------------------------------------------------------------------------------------------- the policies
 class _Expert:
     def reset(self, env: gym.Env, seed: int) -> None:
-        from g1_locomanip_env.scripted import ScriptedExpert
-
         self._expert = ScriptedExpert(env)
 
     def act(self, obs: NDArray[np.float32], info: dict[str, Any]) -> NDArray[np.float32]:

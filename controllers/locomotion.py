@@ -9,14 +9,12 @@ goal is taken at the next step boundary.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 import pinocchio as pin
 from numpy.typing import NDArray
 
 from controllers.frames import rz
-from controllers.gait import GaitConfig, GaitSample, Pose2D, WalkingPattern
+from controllers.gait import GaitConfig, GaitSample, Pose2D, WalkingPattern, midpoint
 from controllers.gait.support import convex_hull
 from controllers.robot_description import ACTUATED_JOINTS, FEET, foot_contact_points, sole_frame_name, sole_offset
 from controllers.tasks import DCMTask
@@ -107,8 +105,7 @@ class GaitTracker:
         for side, state in sample.feet.items():
             if state.in_contact:
                 x, y, _, yaw = state.pose
-                R = np.array([[np.cos(yaw), -np.sin(yaw)], [np.sin(yaw), np.cos(yaw)]])
-                points.append(self._corners[side] @ R.T + [x, y])
+                points.append(self._corners[side] @ rz(yaw)[:2, :2].T + [x, y])
         return convex_hull(np.vstack(points))
 
     @property
@@ -129,7 +126,7 @@ class GaitTracker:
             c.com.set_plan(s.com, s.com_vel, s.com_acc, s.zmp_ref, self.support_polygon(s))
         else:
             c.com.set_reference(s.com, s.com_vel, s.com_acc)
-        yaws = []
+        soles = []
         for side, state in s.feet.items():
             task = c.feet[_SIDE_TO_FOOT[side]]
             x, y, z, yaw = state.pose
@@ -139,8 +136,7 @@ class GaitTracker:
             if self._in_contact.get(side) != state.in_contact:
                 task.set_weight(self._foot_weight * (1.0 if state.in_contact else self.swing_weight_scale))
                 self._in_contact[side] = state.in_contact
-            yaws.append(yaw)
-        mean_yaw = yaws[0] + 0.5 * math.atan2(math.sin(yaws[1] - yaws[0]), math.cos(yaws[1] - yaws[0]))
-        c.pelvis.set_reference(rz(mean_yaw))
+            soles.append(Pose2D(x, y, yaw))
+        c.pelvis.set_reference(rz(midpoint(*soles).yaw))  # the feet's mean heading
         c.set_stance(*s.stance)
         return s

@@ -28,7 +28,6 @@ One run at a time per directory (a lock file). Staged episodes made with another
 from __future__ import annotations
 
 import importlib.metadata
-import inspect
 import json
 import os
 import shutil
@@ -44,9 +43,9 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
-from gymnasium.envs.registration import load_env_creator
 
-from g1_locomanip_env import ACTION_MODES, ENV_ID
+from g1_locomanip_env import ENV_ID
+from g1_locomanip_env.env import ACTION_MODES
 from g1_locomanip_env.parallel import echo, run_parallel
 from g1_locomanip_env.policies import PolicySpec, make_policy
 from g1_locomanip_env.rollout import Trajectory, rollout
@@ -121,11 +120,9 @@ class CollectRequest:
 # ---------------------------------------------------------------------------------------------------- episodes
 def env_config(action_mode: str, nominal: bool, max_steps: int | None) -> dict[str, Any]:
     """How the env is made: ``gym.make(env_id, max_episode_steps=..., **env_kwargs)`` (JSON, stored per episode)."""
-    kwargs: dict[str, Any] = {"action_mode": action_mode, "randomize_scene": not nominal}
-    spec = gym.spec(ENV_ID)
-    if "qp_timing" in inspect.signature(load_env_creator(spec.entry_point)).parameters:
-        kwargs["qp_timing"] = True  # qp_solve_ms / qp_solve_ms_max in the infos
-    max_episode_steps = max_steps if max_steps is not None else spec.max_episode_steps
+    # qp_timing: qp_solve_ms / qp_solve_ms_max in the infos
+    kwargs: dict[str, Any] = {"action_mode": action_mode, "randomize_scene": not nominal, "qp_timing": True}
+    max_episode_steps = max_steps if max_steps is not None else gym.spec(ENV_ID).max_episode_steps
     return {"env_id": ENV_ID, "max_episode_steps": max_episode_steps, "env_kwargs": kwargs}
 
 
@@ -209,9 +206,7 @@ def _collect_job(job: tuple[int, dict[str, Any], str], report: Callable[[int], N
         "final_phase": s.final_phase,
         "terminated": s.terminated,
         "truncated": s.truncated,
-        # NOTE: numpy's (pairwise) sum, as staged files always had it; the evaluation's return is the sum in
-        # step order (EpisodeSummary.episode_return), which can differ from it in the last bits
-        "return": float(np.sum(t.rewards)),
+        "return": s.episode_return,
         "wall_s": s.wall_time_s,
     }
     write_episode(Path(path), _arrays(t), {"format": STAGING_FORMAT, "config": config, **summary})

@@ -22,9 +22,9 @@ from typing import Any
 
 import numpy as np
 
-from g1_locomanip_env import ACTION_MODES
 from g1_locomanip_env.cli import perturbation_dict
 from g1_locomanip_env.config import Perturbation
+from g1_locomanip_env.env import ACTION_MODES
 from g1_locomanip_env.layers import ResidualScales
 from g1_locomanip_env.parallel import run_parallel
 from g1_locomanip_env.policies import PolicySpec, make_policy

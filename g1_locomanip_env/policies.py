@@ -28,6 +28,9 @@ import gymnasium as gym
 import numpy as np
 from numpy.typing import NDArray
 
+from controllers.robot_description import NUM_ACTUATED
+from g1_locomanip_env.layers import RESIDUAL_ACTIONS, TASK_ACTIONS
+from g1_locomanip_env.observation import OBS_LAYOUT
 from g1_locomanip_env.rollout import Policy
 from g1_locomanip_env.scripted import ScriptedExpert
 
@@ -49,8 +52,8 @@ BUILTIN_POLICIES = ("expert", "zero", "random")
 ALGOS = ("ppo", "sac")
 _KINDS = (*BUILTIN_POLICIES, "model")
 #: the env's action size in each action mode and its observation size, which a model must match
-_ACTION_SIZE = {"residual": 9, "task": 7, "torque": 24}
-_OBS_SIZE = 88
+_ACTION_SIZE = {"residual": len(RESIDUAL_ACTIONS), "task": len(TASK_ACTIONS), "torque": NUM_ACTUATED + 1}
+_OBS_SIZE = sum(size for size, _ in OBS_LAYOUT.values())
 
 
 @dataclass(frozen=True, kw_only=True)

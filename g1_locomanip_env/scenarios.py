@@ -396,7 +396,7 @@ def run_walk(
     end = feet_midpoint(robot)
     sample = tracker.pattern.sample((ticks - 1) * dt)
     final_error = float(np.hypot(end.x - goal.x, end.y - goal.y))
-    yaw_error = math.degrees(abs(math.atan2(math.sin(end.yaw - goal.yaw), math.cos(end.yaw - goal.yaw))))
+    yaw_error = math.degrees(abs(goal.relative(end)[2]))
     walk_time = max(
         pattern.t_end
         - gait.initial_hold_s

@@ -122,12 +122,11 @@ def test_layers_only_import_downwards():
 
 def test_controller_tests_need_neither_mujoco_nor_gymnasium():
     code = (
-        "import sys; sys.path.insert(0, %r);"
-        "import tests.test_qp, tests.test_tasks, tests.test_robot_model, tests.test_gait;"
+        "import sys, tests.test_qp, tests.test_tasks, tests.test_robot_model, tests.test_gait;"
         "import controllers.frames, controllers.expert, controllers.locomotion, controllers.ik;"
         "bad = [m for m in ('mujoco', 'gymnasium') if m in sys.modules]; print(bad); sys.exit(1 if bad else 0)"
-    ) % str(ROOT)
-    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    )
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, cwd=ROOT)
     assert proc.returncode == 0, proc.stdout + proc.stderr
 
 

@@ -293,7 +293,7 @@ class G1LocoManipEnv(gym.Env):
         self.layer.reset()
         self._qp_failures = 0
         self._ready = True
-        self._status = self._measure_status(None)
+        self._status = task_status(self.sim, self.criteria, self.fsm_config)
         info = self._info(self._status, StepRecord(), dict.fromkeys(REWARD_TERMS, 0.0))
         return self._observe(self._status), info
 
@@ -306,8 +306,8 @@ class G1LocoManipEnv(gym.Env):
         self._pushes.apply(self.sim)
         record = self.layer.run(a, self.n_substeps)
         self._qp_failures += record.failures
-        before, after = self._status, self._measure_status(self._status)
-        self._status = after
+        before = self._status
+        after = self._status = task_status(self.sim, self.criteria, self.fsm_config, before)
         obs = self._observe(after)
         terms = reward_terms(before, after, record.effort, self.reward_config)
         terminated = after.ended or self._expert_failed()
@@ -335,10 +335,6 @@ class G1LocoManipEnv(gym.Env):
         if not np.all(np.isfinite(a)):
             raise ValueError("action has non-finite entries (NaN or inf); allowed: finite values, clipped to [-1, 1]")
         return np.clip(a, -1.0, 1.0)
-
-    def _measure_status(self, previous: TaskStatus | None) -> TaskStatus:
-        self.sim.read_state()
-        return task_status(self.sim, self.criteria, self.fsm_config, previous)
 
     def _expert_failed(self) -> bool:
         """Residual mode: the expert gave up (its state machine FAILED: a timeout, a fall or a drop)."""

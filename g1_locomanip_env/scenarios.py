@@ -504,7 +504,6 @@ def run_capstone(
             break
     wall = time.perf_counter() - t_wall
     recorder.write()
-    sim.read_state()
     status = task_status(sim, criteria, expert.fsm_config, status)
     fsm = expert.fsm
     if status.success:

@@ -71,9 +71,10 @@ class TaskStatus:
 def task_status(
     sim: G1Sim, criteria: TaskCriteria, grasp: FsmConfig, previous: TaskStatus | None = None
 ) -> TaskStatus:
-    """The task's status now (``sim.robot`` updated at the present state, :meth:`G1Sim.read_state`). ``grasp``:
-    the state machine configuration whose grasp pose the approach is measured to; ``previous``: the last status of
-    this episode (None: the episode starts now)."""
+    """The task's status now (it reads the state with :meth:`G1Sim.read_state`: no extra Pinocchio pass in a
+    physics step whose state was read already). ``grasp``: the state machine configuration whose grasp pose the
+    approach is measured to; ``previous``: the last status of this episode (None: the episode starts now)."""
+    sim.read_state()
     data, h, robot = sim.data, sim.handles, sim.robot
     obj = data.xpos[h.object_body].copy()
     z0 = float(obj[2]) if previous is None else previous.object_start_z_m

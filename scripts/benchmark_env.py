@@ -7,7 +7,8 @@ Each mode runs the scripted expert (``ScriptedExpert``; residual: the zero actio
 ``g1_locomanip_env.rollout.rollout``) and times every ``env.step`` (the policy's own time is not counted: the
 expert's action is computed outside the timed call, except in torque mode where the expert's QP is the action).
 Reports steps per second over the episodes (total steps / total step time), the median step time, the
-simulated-to-wall-clock ratio and the episode outcome. At the default 50 Hz, 100 steps/s is 2x real time.
+simulated-to-wall-clock ratio, the Pinocchio passes per physics step (robot model updates by anyone) and the
+episode outcome. At the default 50 Hz, 100 steps/s is 2x real time.
 Run it on a quiet machine, one process: it measures one core.
 """
 
@@ -35,7 +36,10 @@ def run_mode(mode: str, episodes: int, seed: int, max_steps: int | None) -> dict
     env = gym.make(ENV_ID, action_mode=mode, randomize_scene=True,
                    max_episode_steps=limit if max_steps is None else min(max_steps, limit))
     expert = make_policy(PolicySpec(kind="expert"))
+    robot = env.unwrapped.robot
+    passes0 = robot.update_count
     runs = [rollout(env, expert, seed + i, time_steps=True) for i in range(episodes)]
+    passes = robot.update_count - passes0
     env.close()
     step_s = np.concatenate([r.step_times_s for r in runs])
     dt = env.unwrapped.control_dt
@@ -43,6 +47,8 @@ def run_mode(mode: str, episodes: int, seed: int, max_steps: int | None) -> dict
     return {
         "steps": len(step_s),
         "steps_per_s": len(step_s) / total,
+        # robot model updates (resets and the expert's own included) per 2 ms physics step
+        "pinocchio_passes_per_physics_step": passes / (len(step_s) * env.unwrapped.n_substeps),
         "step_ms_median": float(np.median(step_s) * 1e3),
         "step_ms_p99": float(np.percentile(step_s, 99) * 1e3),
         "real_time_factor": len(step_s) * dt / total,
@@ -65,14 +71,15 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
 
     results = {}
-    print(f"{'mode':<10}{'steps':>7}{'steps/s':>10}{'median ms':>11}{'p99 ms':>9}{'x real':>8}  outcome")
+    print(f"{'mode':<10}{'steps':>7}{'steps/s':>10}{'median ms':>11}{'p99 ms':>9}{'x real':>8}{'passes':>8}  outcome")
     for mode in args.modes:
         r = run_mode(mode, args.episodes, args.seed, args.max_steps)
         results[mode] = r
         outcome = ", ".join("success" if e["success"] else ("fell" if e["fallen"] else e["phase"])
                             for e in r["episodes"])
         print(f"{mode:<10}{r['steps']:>7}{r['steps_per_s']:>10.1f}{r['step_ms_median']:>11.2f}"
-              f"{r['step_ms_p99']:>9.2f}{r['real_time_factor']:>8.2f}  {outcome}")
+              f"{r['step_ms_p99']:>9.2f}{r['real_time_factor']:>8.2f}"
+              f"{r['pinocchio_passes_per_physics_step']:>8.3f}  {outcome}")
     if args.json:
         write_json(args.json, {"env_id": ENV_ID, "modes": results})
     return 0

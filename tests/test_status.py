@@ -32,7 +32,6 @@ def standing():
 
 
 def _status(sim, previous=None):
-    sim.read_state()
     return task_status(sim, CRITERIA, FSM, previous)
 
 

@@ -15,7 +15,7 @@ class QPStats:
     """Accumulates :class:`~controllers.qp.WbcSolution` s and tick times; :meth:`summary` gives the JSON keys.
 
     ``failures`` counts ticks whose warm-started solve was not acceptable (each then went to a fallback);
-    ``cold_resolves`` and ``held_torque_ticks`` say which fallback answered.
+    ``cold_resolves``, ``balance_only_ticks`` and ``held_torque_ticks`` say which fallback answered.
     """
 
     def __init__(self) -> None:
@@ -24,6 +24,7 @@ class QPStats:
         self.iterations_max = 0
         self.failures = 0
         self.cold_resolves = 0
+        self.balance_only_ticks = 0
         self.held_torque_ticks = 0
         self.eom_residual_max = 0.0
         self.friction_violation_max_n = 0.0
@@ -36,6 +37,7 @@ class QPStats:
         if sol.failed:
             self.failures += 1
             self.cold_resolves += sol.fallback == "cold_resolve"
+            self.balance_only_ticks += sol.fallback == "balance_only"
             self.held_torque_ticks += sol.fallback == "hold_last_tau"
         if not math.isnan(sol.eom_residual):
             self.eom_residual_max = max(self.eom_residual_max, sol.eom_residual)
@@ -59,6 +61,7 @@ class QPStats:
             "failures": self.failures,
             "iterations_max": self.iterations_max,
             "cold_resolves": self.cold_resolves,
+            "balance_only_ticks": self.balance_only_ticks,
             "held_torque_ticks": self.held_torque_ticks,
             "ticks": self.ticks,
         }

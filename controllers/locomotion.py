@@ -9,6 +9,8 @@ goal is taken at the next step boundary.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pinocchio as pin
 from numpy.typing import NDArray
@@ -54,6 +56,7 @@ class GaitTracker:
         self.upper_body_posture = upper_body_posture
         self.pattern: WalkingPattern | None = None
         self._pending: WalkingPattern | None = None
+        self._last_replan_t = -math.inf
         self._foot_weight = controller.feet[FEET[0]].weights.copy()
         self._in_contact: dict[str, bool] = {}  # per side, as last weighted
         # sole corners in the sole frame (xy), per side
@@ -87,7 +90,16 @@ class GaitTracker:
             self.start(t, goal)
             return t
         self._pending = self.pattern.replan(t, goal)
+        self._last_replan_t = t
         return self._pending.t0
+
+    def can_replan(self, t: float) -> bool:
+        """A walk is on with steps still to lift off, no replan waits for its step boundary, and the last replan is
+        at least one step period (single + double support) ago: however often a goal changes, the walk is replanned
+        at most once a step, and a walk whose last step is under way ends (no stepping in place after it)."""
+        period = self.config.single_support_s + self.config.double_support_s
+        return (self.pattern is not None and self._pending is None and self.pattern.steps_ahead(t)
+                and t - self._last_replan_t >= period - 1e-9)
 
     def _stiffen_upper_body(self, gains: TaskGains) -> None:
         """Posture gains of the waist and arms while walking: nothing else holds them, and a soft upper body is

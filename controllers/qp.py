@@ -14,19 +14,23 @@ The backend solves it with ``tau`` substituted from the actuated EoM rows (see :
 has the same dimensions (nv + 3 nc variables, 6 equality rows, nc n_faces friction rows, nc CoP rows, na torque
 rows and a box for the other bounds), so the solver keeps its structure and warm starts survive contact switches.
 
-Failure handling (the ``fallback`` field of :class:`WbcSolution`):
+Failure handling (the ``fallback`` field of :class:`WbcSolution`), level by level:
 
 1. every tick is solved warm-started from the previous solution (from scratch when the contact set changed) and
    checked: solver status, finite values, EoM residual, bounds, runaway accelerations. If that fails, the same QP
    is solved again from a cold start in a fresh solver workspace (``"cold_resolve"``);
-2. if that fails too, the last good torque command is held (``"hold_last_tau"``; zero torque before any good
-   solve). The torques sent are always finite and inside the limits.
+2. if that fails too, the QP is solved for balance alone (``"balance_only"``): the caller's balance terms (the
+   controller's: CoM, feet, pelvis and joint damping; no hands, no posture target), the same contacts, dynamics and
+   limits, from a cold start;
+3. only if that fails as well is the last good torque command held (``"hold_last_tau"``; zero torque before any
+   good solve), for that tick. The torques sent are always finite and inside the limits.
 """
 
 from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -37,7 +41,10 @@ from controllers.robot_model import G1WholeBodyModel
 from controllers.solvers import SOLVERS, QPProblem, make_solver
 from controllers.tasks.base import TaskTerm
 
-__all__ = ["QPConfig", "WbcSolution", "WholeBodyQP"]
+__all__ = ["FALLBACKS", "QPConfig", "WbcSolution", "WholeBodyQP"]
+
+#: The fallback levels, in the order they are tried after the warm-started solve (module docstring).
+FALLBACKS: tuple[str, ...] = ("cold_resolve", "balance_only", "hold_last_tau")
 
 _INF = 1e20  # proxsuite and OSQP treat |bound| >= 1e20 as infinite
 
@@ -90,7 +97,7 @@ class WbcSolution:
     eom_residual: float  # inf-norm of M qdd + h - S^T tau - Jc^T f of the accepted solution
     friction_violation_n: float  # of the accepted forces against the true cone (0 if admissible)
     torque_violation_nm: float  # of the accepted torques against the limits (before any clipping)
-    fallback: str | None  # None, "cold_resolve" or "hold_last_tau"
+    fallback: str | None  # None, or the level that answered: "cold_resolve", "balance_only", "hold_last_tau"
     contact_mask: NDArray[np.bool_]  # (nc,)
 
     @property
@@ -221,8 +228,14 @@ class WholeBodyQP:
         return bounds[0], bounds[1]
 
     # ------------------------------------------------------------------ solve
-    def solve(self, terms: list[TaskTerm], contact_mask: NDArray[np.bool_]) -> WbcSolution:
-        """Build, solve warm, check, and fall back (cold re-solve, then hold the last torques) if needed."""
+    def solve(
+        self,
+        terms: list[TaskTerm],
+        contact_mask: NDArray[np.bool_],
+        balance_terms: Callable[[], list[TaskTerm]] | None = None,
+    ) -> WbcSolution:
+        """Build, solve warm, check, and fall back if needed: cold re-solve, then the balance-only QP of
+        ``balance_terms()`` (when given), then hold the last torques."""
         mask = np.asarray(contact_mask, dtype=bool)
         problem = self.build(terms, mask)
         # A contact switch changes which bounds are active: start that tick from scratch (by design, not a
@@ -243,6 +256,15 @@ class WholeBodyQP:
             solve_ms += (time.perf_counter() - t0) * 1e3
             iterations += raw.iterations
             eom = self._residual_if_acceptable(problem, raw)
+            if eom is None and balance_terms is not None:
+                fallback = "balance_only"
+                problem = self.build(balance_terms(), mask)
+                t0 = time.perf_counter()
+                self.solver.reset()
+                raw = self.solver.solve(problem, warm=False)
+                solve_ms += (time.perf_counter() - t0) * 1e3
+                iterations += raw.iterations
+                eom = self._residual_if_acceptable(problem, raw)
             if eom is not None:
                 status = raw.status
         ok = eom is not None

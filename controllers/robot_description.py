@@ -21,6 +21,8 @@ __all__ = [
     "FEET",
     "HANDS",
     "LOCKED_JOINTS",
+    "MOTOR_ARMATURE",
+    "MOTOR_REFLECTED_INERTIA",
     "NUM_ACTUATED",
     "STAND_POSE",
     "URDF_MESH_PREFIX",
@@ -89,6 +91,40 @@ STAND_POSE: Mapping[str, float] = MappingProxyType({
     "right_shoulder_roll_joint": -0.20,
     "right_elbow_joint": 0.90,
 })
+
+
+def _two_stage_planetary(rotor: tuple[float, float, float], ratios: tuple[float, float]) -> float:
+    """Inertia (kg m^2) a two-stage planetary gearmotor reflects to its output: each rotating part's inertia times
+    the square of the reduction downstream of it (rotor: both stages; first stage: the second; second: none)."""
+    n1, n2 = ratios
+    return rotor[0] * (n1 * n2) ** 2 + rotor[1] * n2**2 + rotor[2]
+
+
+#: The G1's joint motors (Unitree's specifications: inertia of the rotor and of the two planetary stages in
+#: kg m^2, and the stage ratios 1 + Z_ring / Z_sun) and what each reflects through its gearbox. The URDF's effort
+#: limits tell the motor of a joint: 88 N m the 7520-14, 139 N m the 7520-22, 25 N m the 5020; each ankle joint is
+#: driven by two 5020s through a linkage.
+MOTOR_REFLECTED_INERTIA: Mapping[str, float] = MappingProxyType({
+    "7520-14": _two_stage_planetary((0.489e-4, 0.098e-4, 0.533e-4), (4.5, 1 + 48 / 22)),
+    "7520-22": _two_stage_planetary((0.489e-4, 0.109e-4, 0.738e-4), (4.5, 5.0)),
+    "5020": _two_stage_planetary((0.139e-4, 0.017e-4, 0.169e-4), (1 + 46 / 18, 1 + 56 / 16)),
+})
+
+
+def _motor_armature(joint: str) -> float:
+    if "ankle" in joint:
+        return 2.0 * MOTOR_REFLECTED_INERTIA["5020"]
+    if any(k in joint for k in ("hip_pitch", "hip_yaw", "waist_yaw")):
+        return MOTOR_REFLECTED_INERTIA["7520-14"]
+    if any(k in joint for k in ("hip_roll", "knee")):
+        return MOTOR_REFLECTED_INERTIA["7520-22"]
+    return MOTOR_REFLECTED_INERTIA["5020"]  # shoulders, elbows, wrist roll
+
+
+#: Armature (kg m^2) of every actuated joint: its motor's reflected rotor inertia (0.0036-0.025). It is most of the
+#: inertia the light distal joints see (an ankle roll joint's own link gives 0.0004): without it a few N m of
+#: torque error spin a foot at 1e4 rad/s^2.
+MOTOR_ARMATURE: Mapping[str, float] = MappingProxyType({j: _motor_armature(j) for j in ACTUATED_JOINTS})
 
 #: Foot and hand frames (URDF link names; bodies in MuJoCo, BODY frames in Pinocchio).
 FEET: tuple[str, str] = ("left_ankle_roll_link", "right_ankle_roll_link")

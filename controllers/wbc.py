@@ -104,6 +104,9 @@ class WholeBodyController:
             "pelvis", kp=cfg.pelvis.kp, kd=cfg.pelvis.kd, weight=cfg.pelvis.weight, name="pelvis"
         )
         self.posture = PostureTask(robot.na, kp=cfg.posture.kp, kd=cfg.posture.kd, weight=cfg.posture.weight)
+        #: The balance-only fallback's joint term: damping only (kp 0), the standing posture's damping and weight.
+        self._joint_damping = PostureTask(robot.na, kp=0.0, kd=self._standing_posture_kd, weight=cfg.posture.weight,
+                                          name="joint_damping")
         am = cfg.angular_momentum
         self.angular_momentum = AngularMomentumTask(kd=10.0 if am.kd is None else am.kd, weight=am.weight)
         self.angular_momentum.enabled = am.weight > 0
@@ -212,5 +215,13 @@ class WholeBodyController:
         if not model_updated:
             self.robot.update(state.q, state.v)
         terms = [task.compute(self.robot) for task in self.tasks.values() if task.enabled]
-        return self.qp.solve(terms, self.contacts.point_mask(self._stance))
+        return self.qp.solve(terms, self.contacts.point_mask(self._stance), self._balance_terms)
+
+    def _balance_terms(self) -> list:
+        """The QP terms of balance alone (the fallback when the full QP fails): CoM, feet and pelvis as they are,
+        and every joint damped (no posture target, no hands)."""
+        robot = self.robot
+        self._joint_damping.set_reference(robot.q[7:])
+        balance = (self.com, *self.feet.values(), self.pelvis, self._joint_damping)
+        return [task.compute(robot) for task in balance]
 

@@ -10,7 +10,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from controllers.robot_description import ACTUATED_JOINTS, STAND_POSE
+from controllers.robot_description import ACTUATED_JOINTS, MOTOR_ARMATURE, STAND_POSE
 
 __all__ = [
     "Perturbation",
@@ -270,12 +270,13 @@ class SimConfig:
 
     ``timestep_s`` is 2 ms: one physics step per whole-body-control tick (the QP's dynamics and MuJoCo's then
     describe the same interval; ``implicitfast`` keeps the stiff foot contacts stable at this step).
-    ``armature`` (kg m^2) is mirrored into the Pinocchio model so both mass matrices stay equal.
+    ``armature`` (kg m^2, per joint; default: the motors' reflected rotor inertia, :data:`MOTOR_ARMATURE`) is
+    mirrored into the Pinocchio model so both mass matrices stay equal.
     """
 
     timestep_s: float = 0.002
     integrator: str = "implicitfast"
-    armature: dict[str, float] = field(default_factory=dict)
+    armature: dict[str, float] = field(default_factory=lambda: dict(MOTOR_ARMATURE))
     stand_pose: StandPose = field(default_factory=StandPose)
 
     def __post_init__(self) -> None:

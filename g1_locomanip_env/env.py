@@ -69,11 +69,12 @@ nothing would move the task on); truncated by ``TimeLimit`` (3000 steps: 60 s at
 ``expert_failed``, ``grasp_active``, ``stage`` (the task status's furthest stage, 0-3: approach, held, lifted,
 placed), ``placement_error_m``, ``qp_status`` (last tick's solver status, "none" in torque mode),
 ``qp_iterations`` (summed over the step's ticks), ``qp_failures`` (this step), ``qp_failures_total`` (episode),
-``qp_fallback`` (last failed tick's fallback, or "none"), ``expert_action`` (the scripted expert's command as a
-task-mode action, float32 (7,)), ``reward_<term>``. With ``qp_timing=True`` also ``qp_solve_ms`` (mean of the
-step's solver times; 0 in torque mode) and ``qp_solve_ms_max``: off by default, because wall-clock times differ
-from run to run and the info of a step must be a function of the seed and the actions (Gymnasium's checker tests
-exactly that).
+``qp_fallback`` (last failed tick's fallback, or "none"), ``qp_cold_resolve_total``, ``qp_balance_only_total``,
+``qp_hold_last_tau_total`` (episode: the ticks each fallback level answered, :data:`controllers.qp.FALLBACKS`),
+``expert_action`` (the scripted expert's command as a task-mode action, float32 (7,)), ``reward_<term>``. With
+``qp_timing=True`` also ``qp_solve_ms`` (mean of the step's solver times; 0 in torque mode) and
+``qp_solve_ms_max``: off by default, because wall-clock times differ from run to run and the info of a step must
+be a function of the seed and the actions (Gymnasium's checker tests exactly that).
 
 ## Start state
 The ``stand`` keyframe: knees slightly bent, feet on the floor, the box on the pick table, the grasp weld off.
@@ -109,6 +110,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from controllers.expert import FsmConfig, Phase
+from controllers.qp import FALLBACKS
 from controllers.robot_model import G1WholeBodyModel
 from g1_locomanip_env.config import (
     Perturbation,
@@ -119,6 +121,7 @@ from g1_locomanip_env.config import (
     TaskCriteria,
     episode_scene,
 )
+from g1_locomanip_env.governor import GovernorConfig
 from g1_locomanip_env.layers import ResidualLayer, ResidualScales, StepRecord, TaskLayer, TaskRanges, TorqueLayer
 from g1_locomanip_env.observation import OBS_SLICES, observation_space, observe
 from g1_locomanip_env.pushes import PelvisPushes
@@ -158,6 +161,7 @@ class G1LocoManipEnv(gym.Env):
         fsm_config: FsmConfig | None = None,
         rewards: RewardConfig | None = None,
         criteria: TaskCriteria | None = None,
+        governor: GovernorConfig | None = None,
         qp_timing: bool = False,
     ) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
@@ -174,6 +178,7 @@ class G1LocoManipEnv(gym.Env):
             ("fsm_config", fsm_config, FsmConfig),
             ("rewards", rewards, RewardConfig),
             ("criteria", criteria, TaskCriteria),
+            ("governor", governor, GovernorConfig),
         ):
             if value is not None and not isinstance(value, cls):
                 raise ValueError(f"{name} must be a {cls.__name__} or None, got {type(value).__name__}")
@@ -214,11 +219,12 @@ class G1LocoManipEnv(gym.Env):
         self.metadata = {**self.metadata, "render_fps": round(1.0 / self.control_dt)}
 
         ranges = task_ranges or TaskRanges()
+        self.governor = governor or GovernorConfig()
         if action_mode == "residual":
             self.layer = ResidualLayer(self.sim, self.control_dt, residual_scales or ResidualScales(), ranges,
-                                       self.fsm_config)
+                                       self.fsm_config, self.governor)
         elif action_mode == "task":
-            self.layer = TaskLayer(self.sim, self.control_dt, ranges, self.fsm_config)
+            self.layer = TaskLayer(self.sim, self.control_dt, ranges, self.fsm_config, self.governor)
         else:
             self.layer = TorqueLayer(self.sim, ranges, self.fsm_config)
         self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(self.layer.size,), dtype=np.float32)
@@ -226,6 +232,7 @@ class G1LocoManipEnv(gym.Env):
         self._pushes = PelvisPushes(self.perturbation)
         self._status: TaskStatus | None = None
         self._qp_failures = 0
+        self._qp_fallbacks = dict.fromkeys(FALLBACKS, 0)
         self._ready = False  # reset() must run before step()
 
     # ------------------------------------------------------------------ the simulator's
@@ -292,6 +299,7 @@ class G1LocoManipEnv(gym.Env):
         self._pushes.reset(np.random.default_rng(self.np_random.integers(2**63)))
         self.layer.reset()
         self._qp_failures = 0
+        self._qp_fallbacks = dict.fromkeys(FALLBACKS, 0)
         self._ready = True
         self._status = task_status(self.sim, self.criteria, self.fsm_config)
         info = self._info(self._status, StepRecord(), dict.fromkeys(REWARD_TERMS, 0.0))
@@ -306,6 +314,8 @@ class G1LocoManipEnv(gym.Env):
         self._pushes.apply(self.sim)
         record = self.layer.run(a, self.n_substeps)
         self._qp_failures += record.failures
+        for level, n in record.fallbacks.items():
+            self._qp_fallbacks[level] += n
         before = self._status
         after = self._status = task_status(self.sim, self.criteria, self.fsm_config, before)
         obs = self._observe(after)
@@ -363,6 +373,7 @@ class G1LocoManipEnv(gym.Env):
             "qp_failures": int(record.failures),
             "qp_failures_total": int(self._qp_failures),
             "qp_fallback": record.fallback,
+            **{f"qp_{level}_total": int(n) for level, n in self._qp_fallbacks.items()},
             "expert_action": self.layer.expert_action(),
             **{f"reward_{name}": float(value) for name, value in terms.items()},
         }

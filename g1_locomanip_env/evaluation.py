@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from controllers.qp import FALLBACKS
 from g1_locomanip_env.cli import perturbation_dict
 from g1_locomanip_env.config import Perturbation
 from g1_locomanip_env.env import ACTION_MODES
@@ -80,6 +81,7 @@ def episode_record(s: EpisodeSummary) -> dict[str, Any]:
         "fell": s.fell,
         "dropped": s.dropped,
         "qp_failures": s.qp_failures,
+        "qp_fallbacks": s.qp_fallbacks,
         "unstable": s.unstable,
         "expert_failed": s.expert_failed,
         "truncated": s.truncated and not s.terminated,
@@ -186,6 +188,9 @@ def summarize(label: str, spec: PolicySpec, episodes: list[dict[str, Any]]) -> d
         "mean_return": float(np.mean([e["return"] for e in episodes])),
         "mean_episode_length": float(np.mean([e["length"] for e in episodes])),
         "qp_failures": sum(e["qp_failures"] for e in episodes),
+        "qp_fallbacks": {level: sum(e["qp_fallbacks"][level] for e in episodes) for level in FALLBACKS},
+        # falls of episodes in which the balance-only QP had to answer (it did not keep the robot up)
+        "falls_after_balance_only": sum(e["fell"] and e["qp_fallbacks"]["balance_only"] > 0 for e in episodes),
         "per_episode": episodes,
     }
     if spec.kind == "model":

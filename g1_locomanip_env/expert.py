@@ -128,12 +128,15 @@ class LocoManipExpert:
         hand_offset: NDArray[np.float64] | None = None,
         com_offset: NDArray[np.float64] | None = None,
         goal_shift: NDArray[np.float64] | None = None,
+        *,
+        replan: tuple[float, float] = (5e-3, 0.01),
     ) -> None:
         """Residuals on the references this expert sets, held until changed: a shift (m, world) of the hand's
         target (whatever point it tracks, while its task is on) and of the CoM target, and a shift
         ``(dx, dy, dyaw)`` (m, m, rad; world) of the present walk's goal. ``None`` (or zeros) for none: the
         references are then exactly the expert's. A goal shift takes effect at the walk's next step boundary;
-        it is replanned at most once per step, when it differs from the planned one by > 5 mm or 0.01 rad."""
+        it is replanned at most once per step, when it differs from the planned one by more than ``replan``
+        (m, rad). A shift the footstep planner finds no admissible plan for leaves the present plan."""
         c = self.controller
         c.hands[GRASP_HAND].set_offset(hand_offset if hand_offset is not None and np.any(hand_offset) else None)
         c.com.set_offset(com_offset if com_offset is not None and np.any(com_offset) else None)
@@ -141,13 +144,16 @@ class LocoManipExpert:
             return
         goal_shift = np.asarray(goal_shift, dtype=float)
         d = goal_shift - self._goal_shift
-        if max(abs(d[0]), abs(d[1])) <= 5e-3 and abs(d[2]) <= 0.01:
+        if max(abs(d[0]), abs(d[1])) <= replan[0] and abs(d[2]) <= replan[1]:
             return
         t, tracker = self.sim.time, self.tracker
         walking = self.command is not None and self.command.walking and self.walk_goal is not None
-        if walking and tracker.pattern is not None and not tracker.done(t) and not tracker.replan_pending:
+        if walking and tracker.can_replan(t):
             g = self.walk_goal
-            tracker.set_goal(t, Pose2D(g.x + goal_shift[0], g.y + goal_shift[1], g.yaw + goal_shift[2]))
+            try:
+                tracker.set_goal(t, Pose2D(g.x + goal_shift[0], g.y + goal_shift[1], g.yaw + goal_shift[2]))
+            except ValueError:  # no admissible footstep plan to that goal: keep walking the present one
+                return
             self._goal_shift = goal_shift.copy()
 
     # ------------------------------------------------------------------ command -> references

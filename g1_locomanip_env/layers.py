@@ -31,11 +31,18 @@ from controllers.expert import FsmCommand, FsmConfig, LocoManipStateMachine, Pha
 from controllers.frames import feet_midpoint, from_frame, pelvis_frame, rz, to_frame
 from controllers.gait import GaitConfig, Pose2D
 from controllers.locomotion import GaitTracker
-from controllers.qp import WbcSolution
+from controllers.qp import FALLBACKS, WbcSolution
 from controllers.robot_model import PAYLOAD_FRAME
 from controllers.trajectory import TimedSegment
 from controllers.wbc import WbcConfig, WholeBodyController
 from g1_locomanip_env.expert import EXPERT_WBC_CONFIG, GRASP_HAND, LocoManipExpert
+from g1_locomanip_env.governor import (
+    CriticallyDamped,
+    GovernorConfig,
+    clamp_com_offset,
+    clamp_hand_target,
+    clamp_walk_goal,
+)
 from g1_locomanip_env.grasp import at_grasp_pose, switch_grasp
 from g1_locomanip_env.measure import measure_fsm_inputs, task_geometry
 from g1_locomanip_env.sim import G1Sim
@@ -128,6 +135,8 @@ class StepRecord:
     failures: int = 0
     status: str = "none"  # the last tick's solver status ("none": no QP in this mode)
     fallback: str = "none"  # the last failed tick's fallback
+    #: ticks answered by each fallback level (controllers.qp.FALLBACKS)
+    fallbacks: dict[str, int] = field(default_factory=lambda: dict.fromkeys(FALLBACKS, 0))
     effort: float = 0.0  # mean over ticks of mean((tau / tau_max)^2)
     ticks: int = 0
 
@@ -141,6 +150,7 @@ class StepRecord:
             if sol.failed:
                 self.failures += 1
                 self.fallback = sol.fallback
+                self.fallbacks[sol.fallback] += 1
 
 
 def encode_task_action(
@@ -224,35 +234,46 @@ class _Layer:
 
 
 class ResidualLayer(_Layer):
-    """The expert ticks every physics step; the action shifts its references (module docstring)."""
+    """The expert ticks every physics step; the action shifts its references through the governor (module
+    docstring; :mod:`g1_locomanip_env.governor`)."""
 
     name = "residual"
 
     def __init__(self, sim: G1Sim, control_dt: float, scales: ResidualScales, ranges: TaskRanges,
-                 fsm: FsmConfig) -> None:
+                 fsm: FsmConfig, governor: GovernorConfig) -> None:
         self.sim, self.control_dt, self.scales, self.ranges, self.fsm_config = sim, control_dt, scales, ranges, fsm
+        self.governor = g = governor
         self.size = len(RESIDUAL_ACTIONS)
         self.expert: LocoManipExpert | None = None
+        self._hand = CriticallyDamped(3, g.hand_tau_s)
+        self._com = CriticallyDamped(3, g.com_tau_s)
+        self._walk = CriticallyDamped(3, g.walk_tau_s)
 
     def reset(self) -> None:
         self.expert = LocoManipExpert(self.sim, fsm_config=self.fsm_config)
+        for f in (self._hand, self._com, self._walk):
+            f.reset()
         self._goal_shift = np.zeros(3)
         self._goal_of: Pose2D | None = None  # the walk goal _goal_shift belongs to
 
     def run(self, a: NDArray[np.float64], n: int) -> StepRecord:
-        sim, ex = self.sim, self.expert
+        sim, ex, g = self.sim, self.expert, self.governor
         r = a * self.scales.scale()
         R = rz(pelvis_frame(sim.robot).yaw)
         walking = ex.command is not None and ex.command.walking
-        if walking:  # the goal moves at the commanded rate (heading axes), reset with every new walk
-            if ex.walk_goal is not None and ex.walk_goal is not self._goal_of:
-                self._goal_shift = np.zeros(3)
-            self._goal_shift = self._goal_shift + np.array([*(R[:2, :2] @ r[6:8]), r[8]]) * self.control_dt
-        self._goal_of = ex.walk_goal
-        ex.set_residual(R @ r[0:3], R @ r[3:6], self._goal_shift if walking else None)
+        c = ex.controller
+        hand_cmd = R @ r[0:3]
+        com_cmd = R @ r[3:6]
+        if com_cmd.any():
+            com_cmd = clamp_com_offset(sim, c.com.position_ref, com_cmd, walking, g.com_margin_m)
+        goal_shift = self._walk_goal_shift(r, R, walking)
         rec = StepRecord()
         limit = sim.bridge.tau_limit
-        for _ in range(n):
+        for k in range(n):
+            hand = self._hand.step(hand_cmd, sim.timestep)
+            com = self._com.step(com_cmd, sim.timestep)
+            ex.set_residual(self._hand_offset(hand), com if com.any() else None,
+                            goal_shift if k == 0 else None, replan=(g.replan_m, g.replan_rad))
             sol = ex.tick()
             sim.step_physics()
             rec.add(sol.tau / limit, sol)
@@ -260,24 +281,62 @@ class ResidualLayer(_Layer):
                 break
         return rec
 
+    def _hand_offset(self, offset: NDArray[np.float64]) -> NDArray[np.float64] | None:
+        """The smoothed hand residual made feasible against the expert's present target (None: no residual)."""
+        if not offset.any():
+            return None
+        task = self.expert.controller.hands[GRASP_HAND]
+        if not task.enabled:
+            return offset
+        ref = task.pose_ref.translation
+        point = "object" if task.frame == PAYLOAD_FRAME else "hand"
+        return clamp_hand_target(self.sim, ref + offset, point, self.governor, expert=ref) - ref
+
+    def _walk_goal_shift(self, r: NDArray[np.float64], R: NDArray[np.float64], walking: bool):
+        """The present walk's goal shift: the smoothed walking command (heading axes) integrated, bounded, and cut
+        short of the tables; None while not walking. A new walk starts from no shift."""
+        ex, g = self.expert, self.governor
+        vel = self._walk.step(np.array([*(R[:2, :2] @ r[6:8]), r[8]]), self.control_dt)
+        if not walking or ex.walk_goal is None:
+            self._goal_of = ex.walk_goal
+            return None
+        if ex.walk_goal is not self._goal_of:
+            self._goal_shift, self._goal_of = np.zeros(3), ex.walk_goal
+        if not (vel.any() or self._goal_shift.any()):
+            return self._goal_shift
+        s = self._goal_shift + vel * self.control_dt
+        norm = math.hypot(s[0], s[1])
+        if norm > g.goal_shift_max_m:
+            s[:2] *= g.goal_shift_max_m / norm
+        s[2] = min(max(s[2], -g.goal_shift_max_rad), g.goal_shift_max_rad)
+        w = ex.walk_goal
+        goal = clamp_walk_goal(self.sim, feet_midpoint(self.sim.robot), Pose2D(w.x + s[0], w.y + s[1], w.yaw + s[2]),
+                               g.table_standoff_m)
+        self._goal_shift = np.array([goal.x - w.x, goal.y - w.y, s[2]])
+        return self._goal_shift
+
     @property
     def _source(self) -> LocoManipExpert:
         return self.expert
 
 
 class TaskLayer(_Layer):
-    """The action is the task-space command; the layer's own controller and gait track it (module docstring)."""
+    """The action is the task-space command; the layer's own controller and gait track it through the governor
+    (module docstring; :mod:`g1_locomanip_env.governor`)."""
 
     name = "task"
 
-    def __init__(self, sim: G1Sim, control_dt: float, ranges: TaskRanges, fsm: FsmConfig,
+    def __init__(self, sim: G1Sim, control_dt: float, ranges: TaskRanges, fsm: FsmConfig, governor: GovernorConfig,
                  wbc_config: WbcConfig | None = None, com_shift_s: float = 1.0) -> None:
         self.sim, self.control_dt, self.ranges, self.fsm_config = sim, control_dt, ranges, fsm
+        self.governor = governor
         base = wbc_config or EXPERT_WBC_CONFIG
         self.wbc_config = replace(base, dt=sim.timestep)
         self.gait_config = GaitConfig(dt=sim.timestep)
         self.com_shift_s = com_shift_s
         self.size = len(TASK_ACTIONS)
+        self._hand = CriticallyDamped(3, governor.hand_tau_s)
+        self._walk = CriticallyDamped(3, governor.walk_tau_s)
 
     def reset(self) -> None:
         sim, robot = self.sim, self.sim.robot
@@ -289,7 +348,9 @@ class TaskLayer(_Layer):
         self.loop = WbcLoop(sim, c)
         hand = robot.placement(robot.frame_id(GRASP_HAND))
         self._hand_rotation = hand.rotation.copy()  # (the expert's hand task is position-only)
-        self._hand_ref = hand.translation.copy()
+        self._hand_ref = hand.translation.copy()  # the rate-limited target the filter follows
+        self._hand.reset(self._hand_ref)
+        self._walk.reset()
         self._goal: Pose2D | None = None
         self._com_plan: TimedSegment | None = None
         self.monitor = _Monitor(sim, self.fsm_config)
@@ -300,7 +361,8 @@ class TaskLayer(_Layer):
         return self.tracker.pattern is not None and self.tracker.done(self.sim.time)
 
     def run(self, a: NDArray[np.float64], n: int) -> StepRecord:
-        sim, robot, c, rg, dt = self.sim, self.sim.robot, self.controller, self.ranges, self.control_dt
+        sim, robot, c, rg, g = self.sim, self.sim.robot, self.controller, self.ranges, self.governor
+        dt = self.control_dt
         t = sim.time
         sim.read_state()
         # grasp: weld and payload, and the CoM reference from the combined CoM back over the stance
@@ -309,41 +371,34 @@ class TaskLayer(_Layer):
             self._com_plan, _ = switch_grasp(sim, engage, t, c.com.position_ref.copy(), self.com_shift_s)
         task = c.hands[GRASP_HAND]
         point = PAYLOAD_FRAME if sim.grasp_active else GRASP_HAND
-        if task.frame != point:
+        if task.frame != point:  # the tracked point changed: the filter restarts where the new point is
             task.frame = point
             self._hand_ref = robot.placement(robot.frame_id(point)).translation.copy()
-        # hand: towards the commanded point at a bounded speed, interpolated over the ticks
-        target = from_frame(pelvis_frame(robot), rg.hand_point(a[0:3]))
+            self._hand.reset(self._hand_ref)
+        # hand: the commanded point made feasible, approached at a bounded speed; the reference follows that through
+        # the filter
+        target = clamp_hand_target(sim, from_frame(pelvis_frame(robot), rg.hand_point(a[0:3])),
+                                   "object" if point == PAYLOAD_FRAME else "hand", g)
         delta = target - self._hand_ref
-        reach = rg.hand_speed_mps * dt
+        step = rg.hand_speed_mps * dt
         dist = float(np.linalg.norm(delta))
-        if dist > reach:
-            delta *= reach / dist
-        start = self._hand_ref
-        self._hand_ref = start + delta
-        twist = np.concatenate([delta / dt, np.zeros(3)])
-        # walking: a goal ahead of the feet midpoint
-        v = a[3:6]
-        if np.max(np.abs(v)) > 0.05:
-            goal = feet_midpoint(robot).compose(*(v * rg.walk_scale * rg.lookahead_s))
-            tr = self.tracker
-            if tr.pattern is None or tr.done(t):
-                tr.start(t, goal)
-                self._goal, self._com_plan = goal, None
-            elif not tr.replan_pending and self._goal is not None:
-                dx, dy, dyaw = self._goal.relative(goal)
-                if math.hypot(dx, dy) > 0.05 or abs(dyaw) > 0.1:
-                    tr.set_goal(t, goal)
-                    self._goal = goal
+        if dist > step:
+            delta *= step / dist
+        self._hand_ref = self._hand_ref + delta
+        # walking: a goal ahead of the feet midpoint, from the smoothed velocity command
+        v = self._walk.step(a[3:6] * rg.walk_scale, dt)
+        if np.max(np.abs(v) / rg.walk_scale) > 0.05:
+            self._walk_to(feet_midpoint(robot).compose(*(v * rg.lookahead_s)), t)
         rec = StepRecord()
         limit = sim.bridge.tau_limit
-        for k in range(n):
+        for _ in range(n):
             tk = sim.time
             if self.tracker.pattern is not None:
                 self.tracker.update(tk)
             if self._com_plan is not None:
                 c.com.set_reference(*self._com_plan.sample(tk))
-            task.set_reference(pin.SE3(self._hand_rotation, start + (k + 1) / n * delta), twist)
+            p = self._hand.step(self._hand_ref, sim.timestep)
+            task.set_reference(pin.SE3(self._hand_rotation, p.copy()), np.concatenate([self._hand.v, np.zeros(3)]))
             sol = self.loop.tick()
             sim.step_physics()
             rec.add(sol.tau / limit, sol)
@@ -351,6 +406,24 @@ class TaskLayer(_Layer):
                 return rec
         self.monitor.step(self.gait_done)
         return rec
+
+    def _walk_to(self, goal: Pose2D, t: float) -> None:
+        """Walk to ``goal`` (cut short of the tables): start a walk, or replan the present one at its next step
+        boundary if the goal moved by more than the governor's hysteresis (an inadmissible plan keeps the present
+        one)."""
+        g, tr = self.governor, self.tracker
+        goal = clamp_walk_goal(self.sim, feet_midpoint(self.sim.robot), goal, g.table_standoff_m)
+        try:
+            if tr.pattern is None or tr.done(t):
+                tr.start(t, goal)
+                self._goal, self._com_plan = goal, None
+            elif tr.can_replan(t) and self._goal is not None:
+                dx, dy, dyaw = self._goal.relative(goal)
+                if math.hypot(dx, dy) > g.replan_m or abs(dyaw) > g.replan_rad:
+                    tr.set_goal(t, goal)
+                    self._goal = goal
+        except ValueError:  # no admissible footstep plan to that goal
+            pass
 
 
 class TorqueLayer(_Layer):

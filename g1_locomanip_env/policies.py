@@ -7,6 +7,10 @@
   expert itself);
 * ``zero``: the zero action (in task mode: the hand commanded to the centre of its box, no walking, no grasp);
 * ``random``: uniform actions in [-1, 1], from a generator seeded by the episode's seed;
+* the stress policies (``scripts/stress_actions.py``; :data:`STRESS_POLICIES`, seeded by the episode's seed):
+  ``bangbang`` (every channel at -1 or +1, all switching every ``switch_every`` steps), ``ou``
+  (Ornstein-Uhlenbeck noise of stationary std ``sigma`` and rate ``theta``), ``noise`` (the expert plus Gaussian
+  noise of ``std``);
 * ``model``: a stable-baselines3 model saved by ``scripts/train_residual.py`` (``model.zip``, a checkpoint
   ``*_N_steps.zip``, or the run directory holding ``model.zip``), PPO or SAC (:func:`detect_algo` reads it from
   the zip), acting deterministically on observations normalised by the ``VecNormalize`` statistics saved next to
@@ -37,6 +41,7 @@ from g1_locomanip_env.scripted import ScriptedExpert
 __all__ = [
     "ALGOS",
     "BUILTIN_POLICIES",
+    "STRESS_POLICIES",
     "PolicySpec",
     "detect_algo",
     "load_model",
@@ -49,8 +54,14 @@ __all__ = [
 ]
 
 BUILTIN_POLICIES = ("expert", "zero", "random")
+#: the stress-test policies (``scripts/stress_actions.py``) and their parameters with defaults
+STRESS_POLICIES: dict[str, dict[str, float]] = {
+    "bangbang": {"switch_every": 5},
+    "ou": {"theta": 2.0, "sigma": 0.5},
+    "noise": {"std": 0.3},
+}
 ALGOS = ("ppo", "sac")
-_KINDS = (*BUILTIN_POLICIES, "model")
+_KINDS = (*BUILTIN_POLICIES, *STRESS_POLICIES, "model")
 #: the env's action size in each action mode and its observation size, which a model must match
 _ACTION_SIZE = {"residual": len(RESIDUAL_ACTIONS), "task": len(TASK_ACTIONS), "torque": NUM_ACTUATED + 1}
 _OBS_SIZE = sum(size for size, _ in OBS_LAYOUT.values())
@@ -66,16 +77,39 @@ class PolicySpec:
     path: str | None = None
     algo: str | None = None
     vecnormalize: str | None = None
+    #: a stress policy's parameters (:data:`STRESS_POLICIES`), as ``(name, value)`` pairs; missing ones: defaults
+    params: tuple[tuple[str, float], ...] = ()
 
     def __post_init__(self) -> None:
         if self.kind not in _KINDS:
             raise ValueError(f"PolicySpec.kind must be one of {list(_KINDS)}, got {self.kind!r}")
+        allowed = STRESS_POLICIES.get(self.kind, {})
+        unknown = [name for name, _ in self.params if name not in allowed]
+        if unknown:
+            raise ValueError(f"a {self.kind!r} PolicySpec takes the parameters {list(allowed)}, got {unknown}")
+        p = self.param_values
+        if self.kind == "bangbang" and not (float(p["switch_every"]).is_integer() and p["switch_every"] >= 1):
+            raise ValueError(f"bangbang switch_every must be an integer >= 1, got {p['switch_every']}")
+        if self.kind == "ou" and not (p["theta"] > 0 and p["sigma"] >= 0):
+            raise ValueError(f"ou needs theta > 0 and sigma >= 0, got {p['theta']}, {p['sigma']}")
+        if self.kind == "noise" and not p["std"] >= 0:
+            raise ValueError(f"noise std must be >= 0, got {p['std']}")
         if self.kind == "model":
             if self.path is None or self.algo not in ALGOS:
                 raise ValueError(f"a model PolicySpec needs a path and an algo in {list(ALGOS)}, got path "
                                  f"{self.path!r}, algo {self.algo!r}")
         elif (self.path, self.algo, self.vecnormalize) != (None, None, None):
             raise ValueError(f"a {self.kind!r} PolicySpec takes no path, algo or vecnormalize")
+
+    @property
+    def param_values(self) -> dict[str, float]:
+        """The stress policy's parameters, defaults filled in."""
+        return STRESS_POLICIES.get(self.kind, {}) | dict(self.params)
+
+    @property
+    def label(self) -> str:
+        """A name for tables: the kind, with the parameters given."""
+        return self.kind + "".join(f" {name}={value:g}" for name, value in self.params)
 
 
 # ---------------------------------------------------------------------------------------------------- the policies
@@ -104,6 +138,57 @@ class _Random:
         return self._rng.uniform(-1.0, 1.0, self._shape).astype(np.float32)
 
 
+class _BangBang:
+    """Every channel at -1 or +1 (random signs per episode), all switching every ``switch_every`` steps."""
+
+    def __init__(self, switch_every: float) -> None:
+        self.k = int(switch_every)
+
+    def reset(self, env: gym.Env, seed: int) -> None:
+        rng = np.random.default_rng(seed)
+        self._sign = rng.choice([-1.0, 1.0], size=env.action_space.shape).astype(np.float32)
+        self._steps = 0
+
+    def act(self, obs: NDArray[np.float32], info: dict[str, Any]) -> NDArray[np.float32]:
+        if self._steps and self._steps % self.k == 0:
+            self._sign = -self._sign
+        self._steps += 1
+        return self._sign.copy()
+
+
+class _OrnsteinUhlenbeck:
+    """Ornstein-Uhlenbeck noise per channel: ``dx = -theta x dt + sigma sqrt(2 theta) dW`` (stationary std
+    ``sigma``, correlation time 1 / theta), at the env's control period, clipped to [-1, 1]."""
+
+    def __init__(self, theta: float, sigma: float) -> None:
+        self.theta, self.sigma = theta, sigma
+
+    def reset(self, env: gym.Env, seed: int) -> None:
+        self._rng = np.random.default_rng(seed)
+        self._dt = float(env.unwrapped.control_dt)
+        self._x = np.zeros(env.action_space.shape)
+
+    def act(self, obs: NDArray[np.float32], info: dict[str, Any]) -> NDArray[np.float32]:
+        decay = np.exp(-self.theta * self._dt)  # exact discretisation
+        self._x = decay * self._x + self.sigma * np.sqrt(1.0 - decay**2) * self._rng.standard_normal(self._x.shape)
+        return np.clip(self._x, -1.0, 1.0).astype(np.float32)
+
+
+class _NoisyExpert:
+    """The scripted expert's action plus Gaussian noise of ``std`` on every channel, clipped to [-1, 1]."""
+
+    def __init__(self, std: float) -> None:
+        self.std = std
+
+    def reset(self, env: gym.Env, seed: int) -> None:
+        self._expert = ScriptedExpert(env)
+        self._rng = np.random.default_rng(seed)
+
+    def act(self, obs: NDArray[np.float32], info: dict[str, Any]) -> NDArray[np.float32]:
+        a = self._expert.act(obs, info)
+        return np.clip(a + self.std * self._rng.standard_normal(a.shape), -1.0, 1.0).astype(np.float32)
+
+
 class _Model:
     """A stable-baselines3 model, deterministic, on normalised observations (``VecNormalize``, frozen)."""
 
@@ -125,6 +210,9 @@ def make_policy(spec: PolicySpec) -> Policy:
     """The policy of ``spec`` (a model is loaded here: keep the policy to act in many episodes)."""
     if spec.kind == "model":
         return _Model(spec)
+    if spec.kind in STRESS_POLICIES:
+        cls = {"bangbang": _BangBang, "ou": _OrnsteinUhlenbeck, "noise": _NoisyExpert}[spec.kind]
+        return cls(**spec.param_values)
     return {"expert": _Expert, "zero": _Zero, "random": _Random}[spec.kind]()
 
 

@@ -20,6 +20,8 @@ import gymnasium as gym
 import numpy as np
 from numpy.typing import NDArray
 
+from controllers.qp import FALLBACKS
+
 __all__ = ["PROGRESS_EVERY", "Episode", "EpisodeSummary", "Policy", "Trajectory", "rollout"]
 
 #: :func:`rollout` reports its steps to ``progress`` every this many steps (and the rest at the end)
@@ -54,6 +56,7 @@ class EpisodeSummary:
     unstable: bool  # the simulation blew up (counted as a fall)
     expert_failed: bool  # residual mode: the expert's state machine gave up
     qp_failures: int
+    qp_fallbacks: dict[str, int]  # ticks answered by each QP fallback level (controllers.qp.FALLBACKS)
     final_phase: str
     placement_error_m: float
     sim_time_s: float
@@ -178,6 +181,7 @@ def rollout(
         unstable=bool(info.get("unstable", False)),
         expert_failed=bool(info.get("expert_failed", False)),
         qp_failures=int(info["qp_failures_total"]),
+        qp_fallbacks={level: int(info.get(f"qp_{level}_total", 0)) for level in FALLBACKS},
         final_phase=str(info["phase"]),
         placement_error_m=float(info["placement_error_m"]),
         sim_time_s=float(info["time_s"]),

@@ -142,18 +142,23 @@ def test_zero_residual_is_the_expert_exactly():
     np.testing.assert_array_equal(env.data.qvel, sim.data.qvel)
 
 
-def test_residuals_move_the_references():
+def test_residuals_keep_their_authority_and_fade_back_to_the_expert():
+    """A constant residual reaches its full scale through the governor's filters (hand up 5 cm, CoM down 3 cm: the
+    vertical CoM shift is allowed while walking); back at zero the offsets decay and snap to none: the expert's own
+    references again, exactly."""
     env = G1LocoManipEnv(action_mode="residual")
     env.reset(seed=0)
     a = np.zeros(len(RESIDUAL_ACTIONS), dtype=np.float32)
-    a[2], a[5] = 1.0, -1.0  # hand up 5 cm, CoM down 3 cm
-    for _ in range(30):
+    a[2], a[5] = 1.0, -1.0
+    for _ in range(150):  # 3 s: idle, then walking with the hand at the ready pose (hand task on)
         env.step(a)
     c = env.layer.expert.controller
     hand = c.hands["left_rubber_hand"]
-    np.testing.assert_allclose(hand.offset, [0, 0, 0.05], atol=1e-12)
-    np.testing.assert_allclose(c.com.offset, [0, 0, -0.03], atol=1e-12)
-    env.step(np.zeros_like(a))
+    assert env.layer.expert.command.walking and hand.enabled
+    assert 0.045 <= hand.offset[2] <= 0.05 and np.abs(hand.offset[:2]).max() < 1e-9
+    np.testing.assert_allclose(c.com.offset, [0, 0, -0.03], atol=5e-4)
+    for _ in range(400):  # 8 s of zeros
+        env.step(np.zeros_like(a))
     assert hand.offset is None and c.com.offset is None
 
 

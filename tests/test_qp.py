@@ -160,12 +160,28 @@ def test_failed_warm_solve_falls_back_to_cold_resolve(standing, nan):
     _check_physics(ctrl, sol, state)
 
 
-def test_failed_cold_resolve_holds_last_torques(standing):
+def test_failed_cold_resolve_falls_back_to_balance_alone(standing):
+    """Warm and cold solves fail: the QP of balance alone (CoM, feet, pelvis, joint damping; no hands, no posture)
+    answers, physically consistent, with the balance references kept (at rest: no acceleration, the weight carried)."""
     ctrl, state = standing
-    good = ctrl.compute(state)
+    ctrl.set_hand_active("left_rubber_hand", True)
+    ctrl.hands["left_rubber_hand"].set_offset(np.array([0.3, 0.0, 0.0]))  # a hand demand the fallback drops
+    full = ctrl.compute(state)
+    assert full.fallback is None and np.abs(full.qdd).max() > 1.0
     ctrl.qp.solver = _FailingSolver(ctrl.qp.solver, fail_warm=1, fail_cold=1, nan=True)
     sol = ctrl.compute(state)
-    assert sol.fallback == "hold_last_tau"
+    assert sol.fallback == "balance_only" and sol.failed and ctrl.qp.solver.calls == [True, False, False]
+    _check_physics(ctrl, sol, state)
+    assert np.abs(sol.qdd).max() < 0.05  # the hand's pull is gone: balance at rest
+    assert sol.f_contacts[:, 2].sum() == pytest.approx(ctrl.robot.total_mass * 9.81, rel=5e-3)
+
+
+def test_every_level_failing_holds_last_torques(standing):
+    ctrl, state = standing
+    good = ctrl.compute(state)
+    ctrl.qp.solver = _FailingSolver(ctrl.qp.solver, fail_warm=1, fail_cold=2, nan=True)
+    sol = ctrl.compute(state)
+    assert sol.fallback == "hold_last_tau" and ctrl.qp.solver.calls == [True, False, False]
     np.testing.assert_array_equal(sol.tau, good.tau)
     assert np.all(np.isfinite(sol.tau)) and np.all(np.abs(sol.tau) <= ctrl.robot.tau_max)
     # the next tick solves normally again
@@ -175,10 +191,10 @@ def test_failed_cold_resolve_holds_last_torques(standing):
 def test_hold_before_any_good_solve_is_zero_torque(standing):
     ctrl, state = standing
     ctrl.qp.reset()
-    # after a reset the first solve starts from scratch; that and the cold re-solve both fail
-    ctrl.qp.solver = _FailingSolver(ctrl.qp.solver, fail_cold=2)
+    # after a reset the first solve starts from scratch; that, the cold re-solve and the balance QP all fail
+    ctrl.qp.solver = _FailingSolver(ctrl.qp.solver, fail_cold=3)
     sol = ctrl.compute(state)
-    assert sol.fallback == "hold_last_tau" and ctrl.qp.solver.calls == [False, False]
+    assert sol.fallback == "hold_last_tau" and ctrl.qp.solver.calls == [False, False, False]
     np.testing.assert_array_equal(sol.tau, 0.0)
 
 

@@ -107,8 +107,9 @@ class WalkingPattern:
         com: present CoM (3,); its height is the pendulum height.
         goal: target midpoint pose.
         com_vel: present CoM velocity (continuing a walk); ``zmp0``: present ZMP reference (default: under the CoM).
-        first: force the first swing foot. ``t0``: start time of the pattern. ``initial_ds``: override the first
-        double-support duration (a replan uses the normal one).
+        first: force the first swing foot. ``t0``: start time of the pattern. ``initial_hold``, ``initial_ds``:
+        override the initial hold and double support before the first step (a replan continues the old timeline;
+        ``initial_ds`` alone means no hold).
     """
 
     def __init__(
@@ -124,6 +125,7 @@ class WalkingPattern:
         zmp0: NDArray[np.float64] | None = None,
         first: str | None = None,
         t0: float = 0.0,
+        initial_hold: float | None = None,
         initial_ds: float | None = None,
         preview: PreviewController | None = None,
         steps_before: int = 0,
@@ -148,7 +150,9 @@ class WalkingPattern:
 
         # timeline. A walk from rest first holds the ZMP where it is for ``initial_hold_s``: the preview sees the
         # coming shift only gradually, instead of answering it with a jerk spike from a standstill.
-        self.initial_hold = cfg.initial_hold_s if initial_ds is None else 0.0
+        if initial_hold is None:
+            initial_hold = cfg.initial_hold_s if initial_ds is None else 0.0
+        self.initial_hold = initial_hold
         t = t0 + self.initial_hold + (cfg.initial_double_support_s if initial_ds is None else initial_ds)
         self.steps: list[_Step] = []
         z_floor = {k: v[2] for k, v in feet.items()}
@@ -253,20 +257,47 @@ class WalkingPattern:
             step_index=self.steps_before + completed,
         )
 
+    def steps_ahead(self, t: float) -> bool:
+        """A step of this pattern has yet to lift off at ``t``: a replan can still change where the walk goes."""
+        return any(step.t_liftoff > t for step in self.steps)
+
     def next_boundary(self, t: float) -> float:
-        """The next step boundary at or after ``t``: the coming touchdown if a foot swings, else ``t``."""
+        """The next step boundary at or after ``t``: the coming touchdown if a foot swings, the end of the final
+        double support if the last step has landed and the ZMP is still on its way to the feet midpoint, else ``t``.
+        """
         for step in self.steps:
             if step.t_liftoff <= t < step.t_touchdown:
                 return step.t_touchdown
+        if self.steps:
+            final_ds_end = self.steps[-1].t_touchdown + self.config.final_double_support_s
+            if self.steps[-1].t_touchdown <= t < final_ds_end:
+                return final_ds_end
         return t
 
     def replan(self, t: float, goal: Pose2D) -> WalkingPattern:
-        """A pattern to ``goal`` that follows this one until the next step boundary and continues from there."""
+        """A pattern to ``goal`` that follows this one until the next step boundary and continues from there.
+
+        Mid-walk (steps of this pattern still to come after the boundary) the new steps follow after a normal
+        double support. Before this pattern's first step, the new one keeps its timeline (the first step lifts off
+        when this one's would, with the same foot): a goal that changes during the start does not restart it. Once
+        this pattern's last step has landed, the new one starts at the end of the final double support (the ZMP at
+        the feet midpoint, both feet loaded) like a walk from rest (the initial hold and double support): a step
+        0.2 s after the last touchdown would make the preview controller throw the CoM onto the new stance foot,
+        and a walk started with the ZMP still on the last stance foot leaves the other foot unloaded for seconds.
+        """
         tb = self.next_boundary(t)
         s = self.sample(tb)
         k = min(int(round((tb - self.t0) / self.config.dt)), len(self._times) - 1)
         landed = [st for st in self.steps if st.t_touchdown <= tb]
-        first = None
+        mid_walk = 0 < len(landed) < len(self.steps)
+        first, hold, ds = None, None, None  # from rest
+        if mid_walk:
+            ds = self.config.double_support_s
+        elif not landed and self.steps and tb < self.steps[0].t_liftoff:  # still starting: keep the timeline
+            hold_end, liftoff = self.t0 + self.initial_hold, self.steps[0].t_liftoff
+            hold = max(hold_end - tb, 0.0)
+            ds = liftoff - max(hold_end, tb)
+            first = self.steps[0].footstep.side
         if landed:  # keep alternating: the foot that stood during the last step swings next
             first = "right" if landed[-1].footstep.side == "left" else "left"
         return WalkingPattern(
@@ -280,7 +311,8 @@ class WalkingPattern:
             zmp0=self._zmp_ref[k],
             first=first,
             t0=tb,
-            initial_ds=self.config.double_support_s if landed else None,
+            initial_hold=hold,
+            initial_ds=ds,
             preview=self.preview,
             steps_before=self.steps_before + len(landed),
         )

@@ -27,6 +27,7 @@ from g1_locomanip_env.config import (  # noqa: E402
     TaskCriteria,
 )
 from g1_locomanip_env.env import ACTION_MODES, G1LocoManipEnv  # noqa: E402
+from g1_locomanip_env.governor import GovernorConfig  # noqa: E402
 from g1_locomanip_env.layers import ResidualScales, TaskRanges  # noqa: E402
 from g1_locomanip_env.scripted import ScriptedExpert  # noqa: E402
 from g1_locomanip_env.sim import G1Sim  # noqa: E402
@@ -37,6 +38,7 @@ __all__ = [
     "ENV_ID",
     "G1LocoManipEnv",
     "G1Sim",
+    "GovernorConfig",
     "Perturbation",
     "ResidualScales",
     "RewardConfig",

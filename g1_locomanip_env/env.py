@@ -19,7 +19,16 @@ in the QP modes, the whole-body QP runs once per physics step (:mod:`g1_locomani
   ``walk_vx/vy/wz`` a walking velocity command (x ``walk_mps``, ``turn_rps``; the gait walks to the feet midpoint
   composed with velocity x ``lookahead_s``); ``grasp`` (> 0: weld on, < = 0: off).
 * ``"torque"``, 24: 23 joint torques in ``ACTUATED_JOINTS`` order, scaled by each joint's effort limit and held
-  over the env step, then ``grasp``.
+  over the env step, then ``grasp``. Raw torques: nothing between them and the motors protects the robot.
+
+In the residual and task modes the commands reach the QP through the reference governor
+(:mod:`g1_locomanip_env.governor`, :class:`GovernorConfig`): critically damped filters per channel (a constant
+action reaches its full scale in ~1 s: hand 0.15 s, CoM 0.4 s, walking 0.5 s time constants), the CoM target in the
+feet's support polygon (4 cm inside; its horizontal residual 0 while walking: the gait's ZMP plan owns it), hand
+targets in reach (0.40 m from the shoulder) and above the tables, walking goals at most 10 cm / 0.2 rad from the
+expert's (residual) and never closer to a table than 0.15 m (or than the walk starts), replanned at most once a
+step and only before the walk's last step. No action sequence in the box has knocked the robot over in the stress
+tests (``scripts/stress_actions.py``; README).
 
 Grasp: the weld engages only with the hand within ``TaskRanges.grasp_gate_m`` of the expert's grasp pose over the
 object (otherwise the command is ignored). Finite actions outside ``[-1, 1]`` are clipped to it; a non-finite or

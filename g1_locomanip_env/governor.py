@@ -139,8 +139,10 @@ def clamp_com_offset(sim: G1Sim, com_ref: NDArray[np.float64], offset: NDArray[n
     if walking:
         out[:2] = 0.0
     elif out[:2].any():
-        target = clamp_into(com_ref[:2] + out[:2], _support_hull(sim), margin_m)
-        out[:2] = target - com_ref[:2]
+        point = com_ref[:2] + out[:2]
+        target = clamp_into(point, _support_hull(sim), margin_m)
+        if not np.array_equal(target, point):  # (unchanged when inside: no round-off on the offset)
+            out[:2] = target - com_ref[:2]
     return out
 
 

@@ -71,11 +71,12 @@ TASK_ACTIONS: tuple[str, ...] = ("hand_x", "hand_y", "hand_z", "walk_vx", "walk_
 
 @dataclass(frozen=True, kw_only=True)
 class ResidualScales:
-    """What an action of 1 means in residual mode."""
+    """What an action of 1 means in residual mode, once the governor's filters have settled (then clamped where
+    the governor allows: :mod:`g1_locomanip_env.governor`)."""
 
     hand_m: float = 0.05
     com_m: float = 0.03
-    walk_mps: float = 0.10  # the walking goal moves at up to this speed (heading axes)
+    walk_mps: float = 0.10  # the walking goal moves at up to this speed (heading axes), 10 cm at most
     turn_rps: float = 0.20
 
     def __post_init__(self) -> None:
@@ -336,7 +337,6 @@ class TaskLayer(_Layer):
         self.com_shift_s = com_shift_s
         self.size = len(TASK_ACTIONS)
         self._hand = CriticallyDamped(3, governor.hand_tau_s)
-        self._walk = CriticallyDamped(3, governor.walk_tau_s)
 
     def reset(self) -> None:
         sim, robot = self.sim, self.sim.robot
@@ -350,7 +350,6 @@ class TaskLayer(_Layer):
         self._hand_rotation = hand.rotation.copy()  # (the expert's hand task is position-only)
         self._hand_ref = hand.translation.copy()  # the rate-limited target the filter follows
         self._hand.reset(self._hand_ref)
-        self._walk.reset()
         self._goal: Pose2D | None = None
         self._com_plan: TimedSegment | None = None
         self.monitor = _Monitor(sim, self.fsm_config)
@@ -385,10 +384,11 @@ class TaskLayer(_Layer):
         if dist > step:
             delta *= step / dist
         self._hand_ref = self._hand_ref + delta
-        # walking: a goal ahead of the feet midpoint, from the smoothed velocity command
-        v = self._walk.step(a[3:6] * rg.walk_scale, dt)
-        if np.max(np.abs(v) / rg.walk_scale) > 0.05:
-            self._walk_to(feet_midpoint(robot).compose(*(v * rg.lookahead_s)), t)
+        # walking: a goal ahead of the feet midpoint (the walk follows a changing command by replanning, at most
+        # once a step: no filter here, so that a walk starts on the step it is commanded)
+        v = a[3:6]
+        if np.max(np.abs(v)) > 0.05:
+            self._walk_to(feet_midpoint(robot).compose(*(v * rg.walk_scale * rg.lookahead_s)), t)
         rec = StepRecord()
         limit = sim.bridge.tau_limit
         for _ in range(n):

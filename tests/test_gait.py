@@ -121,6 +121,29 @@ def test_walking_pattern_schedule_and_replan():
     np.testing.assert_allclose(goal_mid, [0.3, 0.2], atol=1e-9)
 
 
+def test_replans_keep_the_start_and_wait_for_the_end_of_a_walk():
+    """A goal that changes before the first step does not restart the walk (same liftoff, same foot); once the last
+    step has landed, a new plan starts at the end of the final double support like a walk from rest (hold, then
+    double support), and a walk with no step left to lift off cannot be changed."""
+    cfg = GaitConfig(dt=0.002)
+    left, right = np.array([0.03, 0.118, 0.0, 0.0]), np.array([0.03, -0.118, 0.0, 0.0])
+    pattern = WalkingPattern(cfg, left, right, np.array([0.02, 0.0, 0.68]), Pose2D(0.63, 0.0, 0.0))
+    first = pattern.steps[0]
+    for t in (0.5, cfg.initial_hold_s + 0.3):  # during the hold, then during the initial double support
+        early = pattern.replan(t, Pose2D(0.5, 0.05, 0.1))
+        assert early.t0 == pytest.approx(t)
+        assert early.steps[0].t_liftoff == pytest.approx(first.t_liftoff)
+        assert early.steps[0].footstep.side == first.footstep.side
+        np.testing.assert_allclose(early.sample(t).zmp_ref, pattern.sample(t).zmp_ref, atol=1e-9)
+    last = pattern.steps[-1]
+    assert pattern.steps_ahead(last.t_liftoff - 0.01) and not pattern.steps_ahead(last.t_liftoff + 0.01)
+    late = pattern.replan(last.t_touchdown + 0.1, Pose2D(0.9, 0.0, 0.0))
+    assert late.t0 == pytest.approx(last.t_touchdown + cfg.final_double_support_s)
+    assert late.initial_hold == cfg.initial_hold_s
+    assert late.steps[0].t_liftoff == pytest.approx(late.t0 + cfg.initial_hold_s + cfg.initial_double_support_s)
+    np.testing.assert_allclose(late.sample(late.t0).zmp_ref, pattern.sample(late.t0).zmp_ref, atol=1e-9)
+
+
 def test_support_polygon_distance():
     square = convex_hull(np.array([[0, 0], [1, 0], [1, 1], [0, 1], [0.5, 0.5]]))
     assert len(square) == 4

@@ -109,3 +109,17 @@ def test_controllers_import_no_simulator():
     )
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert proc.returncode == 0, proc.stdout + proc.stderr
+
+
+def test_motor_armature_follows_each_joints_motor():
+    """The reflected rotor inertia of each joint's motor, told by the URDF's effort limit (88 N m: 7520-14,
+    139: 7520-22, 25: 5020, 35: the ankles' two 5020s)."""
+    from controllers.robot_description import MOTOR_ARMATURE, MOTOR_REFLECTED_INERTIA
+
+    motor_by_effort = {88.0: MOTOR_REFLECTED_INERTIA["7520-14"], 139.0: MOTOR_REFLECTED_INERTIA["7520-22"],
+                       25.0: MOTOR_REFLECTED_INERTIA["5020"], 35.0: 2 * MOTOR_REFLECTED_INERTIA["5020"]}
+    limits = urdf_joint_limits()
+    for name in ACTUATED_JOINTS:
+        assert MOTOR_ARMATURE[name] == pytest.approx(motor_by_effort[limits[name][2]]), name
+    # J_rotor (n1 n2)^2 dominates: e.g. the 5020's rotor 0.139e-4 kg m^2 through 16:1
+    assert MOTOR_REFLECTED_INERTIA["5020"] == pytest.approx(0.139e-4 * 16.0**2, rel=0.02)

@@ -159,6 +159,17 @@ def test_rendered_frame_is_not_blank():
     sim.close()
 
 
+def test_motors_have_their_rotor_inertia_in_both_engines(sim):
+    """By default every joint carries its motor's reflected rotor inertia, in MuJoCo and in the Pinocchio model."""
+    from controllers.robot_description import ACTUATED_JOINTS, MOTOR_ARMATURE
+
+    assert sim.config.armature == dict(MOTOR_ARMATURE)
+    for name in ACTUATED_JOINTS:
+        assert sim.model.dof_armature[sim.model.joint(name).dofadr[0]] == pytest.approx(MOTOR_ARMATURE[name])
+        idx = sim.robot.model.joints[sim.robot.model.getJointId(name)].idx_v
+        assert sim.robot.model.armature[idx] == pytest.approx(MOTOR_ARMATURE[name])
+
+
 def test_invalid_configuration_raises():
     with pytest.raises(ValueError, match="object_xy_m"):
         SceneConfig(object_xy_m=(3.0, 0.0))

@@ -8,7 +8,10 @@ import numpy as np
 
 from controllers.qp import WbcSolution
 
-__all__ = ["QPStats"]
+__all__ = ["CONTACT_MODES", "QPStats"]
+
+#: Contact modes of a tick, by the feet whose points carry force.
+CONTACT_MODES: tuple[str, ...] = ("left", "right", "double")
 
 
 class QPStats:
@@ -21,6 +24,8 @@ class QPStats:
     def __init__(self) -> None:
         self.solve_ms: list[float] = []
         self.tick_ms: list[float] = []
+        self.iterations: list[int] = []  # per tick, all attempts
+        self.modes: list[int] = []  # per tick: the contact mode (CONTACT_MODES index)
         self.iterations_max = 0
         self.failures = 0
         self.cold_resolves = 0
@@ -33,6 +38,10 @@ class QPStats:
     def record(self, sol: WbcSolution, tick_ms: float) -> None:
         self.solve_ms.append(sol.solve_time_ms)
         self.tick_ms.append(tick_ms)
+        self.iterations.append(sol.iterations)
+        m = sol.contact_mask
+        half = len(m) // 2
+        self.modes.append(2 if m.all() else (0 if m[:half].any() else 1))  # index into CONTACT_MODES
         self.iterations_max = max(self.iterations_max, sol.iterations)
         if sol.failed:
             self.failures += 1
@@ -64,4 +73,23 @@ class QPStats:
             "balance_only_ticks": self.balance_only_ticks,
             "held_torque_ticks": self.held_torque_ticks,
             "ticks": self.ticks,
+            "by_contact_mode": self.by_contact_mode(),
         }
+
+    def by_contact_mode(self) -> dict:
+        """Solve time and iterations per contact mode (``left``/``right``: single support on that foot)."""
+        solve, iters, modes = (np.asarray(x) for x in (self.solve_ms, self.iterations, self.modes))
+        out = {}
+        for i, name in enumerate(CONTACT_MODES):
+            sel = modes == i
+            if not sel.any():
+                continue
+            out[name] = {
+                "ticks": int(sel.sum()),
+                "solve_ms_median": float(np.median(solve[sel])),
+                "solve_ms_p99": float(np.percentile(solve[sel], 99)),
+                "iterations_mean": float(iters[sel].mean()),
+                "iterations_p99": float(np.percentile(iters[sel], 99)),
+                "iterations_max": int(iters[sel].max()),
+            }
+        return out

@@ -28,6 +28,7 @@ __all__ = ["GaitTracker", "sole_pose4"]
 UPPER_BODY_WALKING_POSTURE = TaskGains(kp=50.0, weight=10.0)
 
 _SIDE_TO_FOOT = {foot.split("_")[0]: foot for foot in FEET}
+_XYZ_YAW = np.array([0, 1, 2, 5])  # where a sole's [x, y, z, yaw] rates go in a frame task's [v; omega]
 
 
 def sole_pose4(controller: WholeBodyController, side: str) -> NDArray[np.float64]:
@@ -137,18 +138,20 @@ class GaitTracker:
         if isinstance(c.com, DCMTask):
             c.com.set_plan(s.com, s.com_vel, s.com_acc, s.zmp_ref, self.support_polygon(s))
         else:
-            c.com.set_reference(s.com, s.com_vel, s.com_acc)
+            c.com.set_reference(s.com, s.com_vel, s.com_acc, check=False)
         soles = []
         for side, state in s.feet.items():
             task = c.feet[_SIDE_TO_FOOT[side]]
-            x, y, z, yaw = state.pose
-            vel = np.array([*state.vel[:3], 0.0, 0.0, state.vel[3]])
-            acc = np.array([*state.acc[:3], 0.0, 0.0, state.acc[3]])
-            task.set_reference(pin.SE3(rz(yaw), np.array([x, y, z])), vel, acc)
+            pose = state.pose
+            yaw = float(pose[3])
+            vel, acc = np.zeros(6), np.zeros(6)  # [x y z yaw] rates -> twist [v; omega], omega about z
+            vel[_XYZ_YAW] = state.vel
+            acc[_XYZ_YAW] = state.acc
+            task.set_reference(pin.SE3(rz(yaw), pose[:3].copy()), vel, acc, check=False)
             if self._in_contact.get(side) != state.in_contact:
                 task.set_weight(self._foot_weight * (1.0 if state.in_contact else self.swing_weight_scale))
                 self._in_contact[side] = state.in_contact
-            soles.append(Pose2D(x, y, yaw))
-        c.pelvis.set_reference(rz(midpoint(*soles).yaw))  # the feet's mean heading
+            soles.append(Pose2D(float(pose[0]), float(pose[1]), yaw))
+        c.pelvis.set_reference(rz(midpoint(*soles).yaw), check=False)  # the feet's mean heading
         c.set_stance(*s.stance)
         return s

@@ -40,6 +40,7 @@ from controllers.contacts import FootContacts
 from controllers.robot_model import G1WholeBodyModel
 from controllers.solvers import SOLVERS, QPProblem, make_solver
 from controllers.tasks.base import TaskTerm
+from controllers.timing import QP_BUILD, QP_CHECK, QP_SOLVE, StageTimer
 
 __all__ = ["FALLBACKS", "QPConfig", "WbcSolution", "WholeBodyQP"]
 
@@ -153,6 +154,12 @@ class WholeBodyQP:
         self.C[self._cop_rows, self._fz] = contacts.cop_rows
         self._last_built_mask: NDArray[np.bool_] | None = None
         self._E = self.C[self._tau_rows]  # view: tau = E y + h_a
+        # views the build writes through every tick
+        self._A_f, self._E_f = self.A[:, self._f], self._E[:, self._f]
+        self._l_tau, self._u_tau = self.l[self._tau_rows], self.u[self._tau_rows]
+        self._H_qdd, self._g_qdd = self.H[:nv, :nv], self.g[:nv]
+        self._H_diag = self.H.reshape(-1)[:: self.n + 1]
+        self._neg_tau_max = -robot.tau_max
         self._Jc = np.zeros((3 * nc, nv))
         self._reg_diag = np.concatenate([np.full(nv, self.config.reg_qdd), np.full(self.n - nv, self.config.reg_f)])
         T = self.config.limit_horizon_s
@@ -163,6 +170,8 @@ class WholeBodyQP:
         self.solver = make_solver(self.config.solver, self.n, self.n_eq, self.n_in)
         self._last_tau = np.zeros(na)
         self._last_mask: NDArray[np.bool_] | None = None
+        #: Charged with the build, solve and check stages when set (the controller's ``attach_timer``).
+        self.timer: StageTimer | None = None
 
     # ------------------------------------------------------------------ build
     def build(self, terms: list[TaskTerm], contact_mask: NDArray[np.bool_]) -> QPProblem:
@@ -177,28 +186,29 @@ class WholeBodyQP:
 
         Jc = self.contacts.jacobian(robot, self._Jc)
         self.A[:, :nv] = M[:nb]
-        self.A[:, self._f] = -Jc[:, :nb].T
-        self.b[:] = -h[:nb]
+        np.negative(Jc[:, :nb].T, out=self._A_f)
+        np.negative(h[:nb], out=self.b)
         E, h_a = self._E, h[nb:]
         E[:, :nv] = M[nb:]
-        E[:, self._f] = -Jc[:, nb:].T
-        tau_max = robot.tau_max
-        self.l[self._tau_rows], self.u[self._tau_rows] = -tau_max - h_a, tau_max - h_a
+        np.negative(Jc[:, nb:].T, out=self._E_f)
+        np.subtract(self._neg_tau_max, h_a, out=self._l_tau)
+        np.subtract(robot.tau_max, h_a, out=self._u_tau)
 
         Jw = J.T * w  # (nv, k)
         np.matmul(E.T, E, out=self.H)
         self.H *= cfg.reg_tau
-        self.H[:nv, :nv] += Jw @ J
-        self.H.flat[:: self.n + 1] += self._reg_diag
+        self._H_qdd += Jw @ J
+        self._H_diag += self._reg_diag
         np.matmul(E.T, h_a, out=self.g)
         self.g *= cfg.reg_tau
-        self.g[:nv] -= Jw @ rhs
+        self._g_qdd -= Jw @ rhs
 
         mask = np.asarray(contact_mask, dtype=bool)
-        if self._last_built_mask is None or not np.array_equal(mask, self._last_built_mask):
+        if mask is not self._last_built_mask and (
+            self._last_built_mask is None or not np.array_equal(mask, self._last_built_mask)
+        ):
             self._set_contact_bounds(mask)
-        lo, hi = self._joint_acceleration_bounds(q[7:], v[6:])
-        self.l_box[self._qdd_joints], self.u_box[self._qdd_joints] = lo, hi
+        self._joint_acceleration_bounds(q[7:], v[6:], self.l_box[self._qdd_joints], self.u_box[self._qdd_joints])
         return QPProblem(self.H, self.g, self.A, self.b, self.C, self.l, self.u, self.l_box, self.u_box)
 
     def _set_contact_bounds(self, mask: NDArray[np.bool_]) -> None:
@@ -214,18 +224,20 @@ class WholeBodyQP:
         self.u[: self.n_friction] = np.where(friction, 0.0, _INF)
         foot_on = mask.reshape(-1, k).any(axis=1)
         self.l[self._cop_rows] = np.where(np.repeat(foot_on, k), 0.0, -_INF)
-        self._last_built_mask = mask.copy()
+        self._last_built_mask = mask if not mask.flags.writeable else mask.copy()  # (a read-only mask: kept)
 
-    def _joint_acceleration_bounds(self, qj: NDArray[np.float64], vj: NDArray[np.float64]):
+    def _joint_acceleration_bounds(self, qj: NDArray[np.float64], vj: NDArray[np.float64], lo: NDArray[np.float64],
+                                   hi: NDArray[np.float64]) -> None:
         """|qdd| <= qdd_max, and constant acceleration over the horizon T keeps q inside the (margined) limits:
-        q + v T + qdd T^2 / 2 in [q_lo, q_hi]."""
+        q + v T + qdd T^2 / 2 in [q_lo, q_hi]. Written into ``lo``, ``hi`` (views of the box bounds)."""
         cfg = self.config
-        T = cfg.limit_horizon_s
+        T, m = cfg.limit_horizon_s, cfg.qdd_max
         shift = 2.0 * (qj + vj * T) / T**2
-        bounds = np.clip(np.stack([self._limit_lo - shift, self._limit_hi - shift]), -cfg.qdd_max, cfg.qdd_max)
+        a = np.minimum(np.maximum(self._limit_lo - shift, -m), m)
+        b = np.minimum(np.maximum(self._limit_hi - shift, -m), m)
         # Beyond a limit already (or squeezed by velocity), keep the box non-empty: the pair is ordered.
-        bounds.sort(axis=0)
-        return bounds[0], bounds[1]
+        np.minimum(a, b, out=lo)
+        np.maximum(a, b, out=hi)
 
     # ------------------------------------------------------------------ solve
     def solve(
@@ -236,15 +248,17 @@ class WholeBodyQP:
     ) -> WbcSolution:
         """Build, solve warm, check, and fall back if needed: cold re-solve, then the balance-only QP of
         ``balance_terms()`` (when given), then hold the last torques."""
+        t_build = time.perf_counter()
         mask = np.asarray(contact_mask, dtype=bool)
         problem = self.build(terms, mask)
         # A contact switch changes which bounds are active: start that tick from scratch (by design, not a
         # failure); a warm start from the other contact set misleads proxsuite's infeasibility detection.
-        warm = self._last_mask is not None and np.array_equal(mask, self._last_mask)
-        self._last_mask = mask
+        warm = mask is self._last_mask or (self._last_mask is not None and np.array_equal(mask, self._last_mask))
+        self._last_mask = mask if not mask.flags.writeable else mask.copy()
         t0 = time.perf_counter()
         raw = self.solver.solve(problem, warm=warm)
-        solve_ms = (time.perf_counter() - t0) * 1e3
+        t1 = time.perf_counter()
+        solve_ms = (t1 - t0) * 1e3
         status, iterations = raw.status, raw.iterations
         fallback = None
         eom = self._residual_if_acceptable(problem, raw)
@@ -271,7 +285,7 @@ class WholeBodyQP:
         if ok:
             x = raw.x
             qdd, f = x[: self.nv], x[self._f].reshape(self.nc, 3)
-            tau = self._torques(x)
+            tau = self._tau  # the accepted solution's, from the check
             torque_violation = float(np.max(np.abs(tau) - self.robot.tau_max, initial=0.0))
             friction = self.contacts.friction_violation(f, mask)
             tau_cmd = np.clip(tau, -self.robot.tau_max, self.robot.tau_max)
@@ -281,6 +295,11 @@ class WholeBodyQP:
             qdd, f = np.zeros(self.nv), np.zeros((self.nc, 3))
             tau_cmd = self._last_tau.copy()
             eom, torque_violation, friction = math.nan, 0.0, 0.0
+        if self.timer is not None:
+            solve_s = solve_ms * 1e-3
+            self.timer.charge(QP_BUILD, t0 - t_build)
+            self.timer.charge(QP_SOLVE, solve_s)
+            self.timer.charge(QP_CHECK, time.perf_counter() - t0 - solve_s)
         return WbcSolution(
             qdd=qdd,
             tau=tau_cmd,
@@ -307,17 +326,18 @@ class WholeBodyQP:
         if not raw.ok or x is None or not np.isfinite(x).all() or np.abs(x[: self.nv]).max() > cfg.qdd_runaway:
             return None
         robot = self.robot
-        qdd, f, tau = x[: self.nv], x[self._f], self._torques(x)
+        qdd, f = x[: self.nv], x[self._f]
+        self._tau = tau = self._torques(x)
         residual = robot.data.M @ qdd + robot.data.nle - self._Jc.T @ f
         residual[self.n_eq :] -= tau
         eom = float(np.abs(residual).max())
         if eom > cfg.eom_tol:
             return None
         Cx = problem.C @ x
-        violation = max(
-            (Cx - problem.u).max(), (problem.l - Cx).max(), (x - problem.u_box).max(), (problem.l_box - x).max()
-        )
-        return eom if violation <= cfg.bound_tol else None
+        tol = cfg.bound_tol
+        inside = (Cx <= problem.u + tol).all() and (Cx >= problem.l - tol).all() and \
+            (x <= problem.u_box + tol).all() and (x >= problem.l_box - tol).all()
+        return eom if inside else None
 
     def reset(self) -> None:
         """Forget the warm start and the last good torques (start of an episode)."""

@@ -88,7 +88,8 @@ class G1WholeBodyModel:
         self._q_view, self._v_view = self._q.view(), self._v.view()
         self._q_view.flags.writeable = self._v_view.flags.writeable = False
         self._a0 = np.zeros(self.nv)
-        self._lower = np.tril_indices(self.nv, -1)
+        self._lower_mask = np.tri(self.nv, k=-1, dtype=bool)
+        self._centroidal_revision = -1  # the revision Ag, dAg were computed at (centroidal_map)
         self._robot_mass = self.total_mass
         self._payload: tuple[int, pin.Inertia] | None = None  # (joint id, the joint's own inertia before)
         #: Pinocchio passes run so far (calls of :meth:`update`): what a tick costs in rigid-body analysis.
@@ -96,6 +97,7 @@ class G1WholeBodyModel:
         #: Changes whenever what :attr:`data` describes changes (an update, a payload attached or detached): a
         #: reader that updated the model at a state knows it still holds that state while this is unchanged.
         self.revision = 0
+        self._jacobians: dict[int, NDArray[np.float64]] = {}  # frame id -> LWA Jacobian of this revision
 
     @staticmethod
     def _add_foot_frames(model: pin.Model) -> None:
@@ -128,14 +130,14 @@ class G1WholeBodyModel:
             raise ValueError(f"expected q of shape ({self.nq},) and v of shape ({self.nv},), got {q.shape}, {v.shape}")
         m, d = self.model, self.data
         pin.computeAllTerms(m, d, q, v)  # M (upper triangle), nle, joint Jacobians, com, Jcom, energies
-        pin.computeCentroidalMapTimeVariation(m, d, q, v)  # Ag (6, nv) and dAg: centroidal momentum h = Ag v
         pin.centerOfMass(m, d, q, v, self._a0)  # second-order kinematics at qdd = 0: drifts in d.a, d.acom
         pin.updateFramePlacements(m, d)
-        d.M[self._lower] = d.M.T[self._lower]  # CRBA fills the upper triangle only
+        np.copyto(d.M, d.M.T, where=self._lower_mask)  # CRBA fills the upper triangle only
         self._q[:] = q
         self._v[:] = v
         self.update_count += 1
         self.revision += 1
+        self._jacobians.clear()
 
     @property
     def q(self) -> NDArray[np.float64]:
@@ -154,8 +156,13 @@ class G1WholeBodyModel:
         return self.data.oMf[fid]
 
     def jacobian_lwa(self, fid: int) -> NDArray[np.float64]:
-        """LOCAL_WORLD_ALIGNED Jacobian (6, nv) of frame ``fid`` at the current state."""
-        return pin.getFrameJacobian(self.model, self.data, fid, _LWA)
+        """LOCAL_WORLD_ALIGNED Jacobian (6, nv) of frame ``fid`` at the current state: computed once per state
+        (the foot tasks and the contacts share the soles'), read-only."""
+        J = self._jacobians.get(fid)
+        if J is None:
+            J = self._jacobians[fid] = pin.getFrameJacobian(self.model, self.data, fid, _LWA)
+            J.flags.writeable = False
+        return J
 
     def drift_lwa(self, fid: int) -> NDArray[np.float64]:
         """Drift J_dot v (6,) of frame ``fid`` at the current state (classical acceleration at qdd = 0)."""
@@ -202,7 +209,7 @@ class G1WholeBodyModel:
         """Frame Jacobian (6, nv) in LOCAL_WORLD_ALIGNED: rows [linear; angular] in world axes."""
         fid = self.frame_id(name)
         self._ensure(q)
-        return self.jacobian_lwa(fid)
+        return self.jacobian_lwa(fid).copy()
 
     def frame_drift(self, q: NDArray[np.float64], v: NDArray[np.float64], name: str) -> NDArray[np.float64]:
         """Drift J_dot v (6,) of :meth:`jacobian_frame`: the frame's classical acceleration at qdd = 0."""
@@ -235,7 +242,18 @@ class G1WholeBodyModel:
     def centroidal_drift(self, q: NDArray[np.float64], v: NDArray[np.float64]) -> NDArray[np.float64]:
         """``A_G_dot v`` (6,): the rate of the centroidal momentum at qdd = 0."""
         self._ensure(q, v)
-        return self.data.dAg @ v
+        return self.centroidal_map()[1] @ v
+
+    def centroidal_map(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """``(A_G, A_G_dot)`` (6, nv) at the current state: the centroidal momentum is ``A_G v``. Computed on first
+        use per state (only the angular-momentum task needs it), read-only."""
+        d = self.data
+        if self._centroidal_revision != self.revision:
+            pin.computeCentroidalMapTimeVariation(self.model, d, self._q, self._v)
+            pin.centerOfMass(self.model, d, self._q, self._v, self._a0)  # (restores the drifts in d.a)
+            pin.updateFramePlacements(self.model, d)
+            self._centroidal_revision = self.revision
+        return d.Ag, d.dAg
 
     # ------------------------------------------------------------------ payload
     @property
@@ -271,6 +289,7 @@ class G1WholeBodyModel:
         self.total_mass = self._robot_mass + float(mass)
         self._q[:] = np.nan  # cached state is stale
         self.revision += 1
+        self._jacobians.clear()
 
     def detach_payload(self) -> None:
         """Undo :meth:`attach_payload` (no-op without a payload)."""
@@ -285,6 +304,7 @@ class G1WholeBodyModel:
         self.total_mass = self._robot_mass
         self._q[:] = np.nan
         self.revision += 1
+        self._jacobians.clear()
 
     def compute_com_with_load(
         self, q: NDArray[np.float64], mass: float, frame: str, offset: NDArray[np.float64]

@@ -92,16 +92,27 @@ class QuinticSegment:
             raise ValueError("quintic segment end conditions must be finite")
         return cls(coeffs=coeffs, duration=T)
 
+    def __post_init__(self) -> None:
+        # p, v, a as one product of the powers of s with fixed coefficient rows (per tick: one small matmul)
+        c, T = np.asarray(self.coeffs, dtype=float), self.duration
+        flat = c.reshape(6, -1)
+        k = np.arange(6.0)[:, None]
+        rows = np.zeros((3, 6, flat.shape[1]))
+        rows[0] = flat
+        rows[1, :5] = k[1:] * flat[1:] / T  # d/dt of c_k s^k = k c_k s^(k-1) / T
+        rows[2, :4] = k[2:] * (k[2:] - 1.0) * flat[2:] / T**2
+        object.__setattr__(self, "_rows", rows)
+        object.__setattr__(self, "_shape", c.shape[1:])
+
     def sample(self, t: float) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
         """``(p, v, a)`` at time ``t`` (s), clamped to the segment."""
-        T = self.duration
-        s = min(max(t / T, 0.0), 1.0)
-        c = self.coeffs
-        p = c[0] + s * (c[1] + s * (c[2] + s * (c[3] + s * (c[4] + s * c[5]))))
-        v = (c[1] + s * (2 * c[2] + s * (3 * c[3] + s * (4 * c[4] + s * 5 * c[5])))) / T
-        a = (2 * c[2] + s * (6 * c[3] + s * (12 * c[4] + s * 20 * c[5]))) / T**2
-        return p, v, a
-
+        s = min(max(t / self.duration, 0.0), 1.0)
+        s2 = s * s
+        p, v, a = np.array([1.0, s, s2, s2 * s, s2 * s2, s2 * s2 * s]) @ self._rows  # (3, d)
+        shape = self._shape
+        if not shape:  # a scalar segment gives scalars
+            return p[0], v[0], a[0]
+        return p.reshape(shape), v.reshape(shape), a.reshape(shape)
 
 
 class SO3Path:
@@ -115,6 +126,11 @@ class SO3Path:
             raise ValueError(f"duration must be finite and > 0, got {duration}")
         self.duration = float(duration)
         self._w = self.R0 @ self.axis_angle  # the axis is fixed in the world too: R0 exp(s w0) keeps R0 w0 invariant
+        # R(s) = R0 exp(s K) with K = hat(axis_angle), angle theta: Rodrigues with the products precomputed,
+        # R0 + sin(s theta)/theta R0 K + (1 - cos(s theta))/theta^2 R0 K^2
+        K = _hat(self.axis_angle)
+        self._theta = float(np.linalg.norm(self.axis_angle))
+        self._R0K, self._R0K2 = self.R0 @ K, self.R0 @ K @ K
 
     def sample(self, t: float) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
         # the minimum-jerk law s(t) from 0 to 1 (QuinticSegment's, in scalars: this runs every control tick)
@@ -123,7 +139,13 @@ class SO3Path:
         s = x * x * x * (10.0 + x * (-15.0 + 6.0 * x))
         sd = x * x * (30.0 + x * (-60.0 + 30.0 * x)) / T
         sdd = x * (60.0 + x * (-180.0 + 120.0 * x)) / (T * T)
-        return self.R0 @ so3_exp(s * self.axis_angle), sd * self._w, sdd * self._w
+        theta = self._theta
+        if theta * s < 1e-8:  # (so3_exp's small-angle series)
+            R = self.R0 + s * self._R0K + 0.5 * s * s * self._R0K2
+        else:
+            a = s * theta
+            R = self.R0 + (math.sin(a) / theta) * self._R0K + ((1.0 - math.cos(a)) / theta**2) * self._R0K2
+        return R, sd * self._w, sdd * self._w
 
 
 class SE3Segment:

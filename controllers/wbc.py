@@ -8,6 +8,7 @@ reads back from the solver into the tasks.
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -20,6 +21,7 @@ from controllers.robot_description import ACTUATED_JOINTS, FEET, HANDS, sole_fra
 from controllers.robot_model import G1WholeBodyModel
 from controllers.state import RobotState
 from controllers.tasks import AngularMomentumTask, CoMTask, FrameTask, OrientationTask, PostureTask, Task
+from controllers.timing import TASKS, StageTimer
 
 __all__ = ["TaskGains", "WbcConfig", "WholeBodyController"]
 
@@ -82,6 +84,7 @@ class WholeBodyController:
         self.config = cfg = config or WbcConfig()
         self.contacts = FootContacts(cfg.contacts)
         self.qp = WholeBodyQP(robot, self.contacts, cfg.qp)
+        self.timer: StageTimer | None = None  # see attach_timer
         self.com = CoMTask(kp=cfg.com.kp, kd=cfg.com.kd, weight=cfg.com.weight)
         self.feet = {
             foot: FrameTask(
@@ -178,6 +181,10 @@ class WholeBodyController:
         self.posture.set_gains(kp, kd)
         self.posture.set_weight(w)
 
+    def attach_timer(self, timer: StageTimer | None) -> None:
+        """Charge this controller's stages (tasks, QP build, solve, check) to ``timer`` (None: untimed)."""
+        self.timer = self.qp.timer = timer
+
     def replace_task(self, task: Task) -> None:
         """Put ``task`` in place of the task of the same name (e.g. a DCM-driven CoM task for ``com``)."""
         if task.name not in self.tasks:
@@ -214,7 +221,10 @@ class WholeBodyController:
         the caller has just run ``robot.update(state.q, state.v)`` (it is not run twice)."""
         if not model_updated:
             self.robot.update(state.q, state.v)
+        t = time.perf_counter()
         terms = [task.compute(self.robot) for task in self.tasks.values() if task.enabled]
+        if self.timer is not None:
+            self.timer.add(TASKS, t)
         return self.qp.solve(terms, self.contacts.point_mask(self._stance), self._balance_terms)
 
     def _balance_terms(self) -> list:

@@ -110,6 +110,7 @@ bridge, the robot's Pinocchio model); ``env.unwrapped.model``, ``.data``, ``.rob
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import replace
 from typing import Any
 
@@ -121,6 +122,7 @@ from numpy.typing import NDArray
 from controllers.expert import FsmConfig, Phase
 from controllers.qp import FALLBACKS
 from controllers.robot_model import G1WholeBodyModel
+from controllers.timing import ENV
 from g1_locomanip_env.config import (
     Perturbation,
     RewardConfig,
@@ -319,9 +321,12 @@ class G1LocoManipEnv(gym.Env):
         reward and decide whether the episode ended."""
         if not self._ready:
             raise RuntimeError("call reset() before step()")
+        t0 = time.perf_counter()
         a = self._check_action(action)
         self._pushes.apply(self.sim)
+        self.sim.timer.add(ENV, t0)
         record = self.layer.run(a, self.n_substeps)
+        t0 = time.perf_counter()
         self._qp_failures += record.failures
         for level, n in record.fallbacks.items():
             self._qp_fallbacks[level] += n
@@ -331,6 +336,7 @@ class G1LocoManipEnv(gym.Env):
         terms = reward_terms(before, after, record.effort, self.reward_config)
         terminated = after.ended or self._expert_failed()
         info = self._info(after, record, terms)
+        self.sim.timer.add(ENV, t0)
         return obs, float(sum(terms.values())), bool(terminated), False, info
 
     def render(self) -> NDArray[np.uint8] | None:

@@ -1,9 +1,10 @@
 """The privileged scripted expert on the simulator: state machine + gait + whole-body QP, one tick per 2 ms.
 
-Each :meth:`LocoManipExpert.tick`: read the state (:meth:`G1Sim.read_state`: the robot model updated at it), measure
-what the state machine needs (hand pose and speed, CoM speed, stance, object pose and its contact with the target
-surface, weld, fall), step the state machine, turn its command into task references (gait, CoM, hand, stance,
-posture) and the grasp, solve the QP and write the torques to ``ctrl``. It is privileged: it reads the object's
+Each :meth:`LocoManipExpert.tick`: read the state (:meth:`G1Sim.read_state`: the robot model updated at it); every
+``FsmConfig.check_period_s`` (20 ms) measure what the state machine needs (hand pose and speed, CoM speed, stance,
+object pose and its contact with the target surface, weld, fall) and step it (its transitions), on the other ticks
+take its present command; turn the command into task references (gait, CoM, hand, stance, posture) and the grasp,
+solve the QP and write the torques to ``ctrl``. It is privileged: it reads the object's
 pose, mass and inertia from the simulator (:mod:`g1_locomanip_env.measure`, :mod:`g1_locomanip_env.grasp`).
 """
 
@@ -23,6 +24,7 @@ from controllers.ik import whole_body_ik
 from controllers.locomotion import GaitTracker
 from controllers.qp import WbcSolution
 from controllers.robot_model import PAYLOAD_FRAME, PAYLOAD_HAND
+from controllers.timing import MEASURE, REFERENCES, STATE_MACHINE
 from controllers.trajectory import QuinticSegment, SO3Path, TimedSegment
 from controllers.wbc import TaskGains, WbcConfig, WholeBodyController
 from g1_locomanip_env.grasp import switch_grasp
@@ -80,6 +82,8 @@ class LocoManipExpert:
         self.loop = WbcLoop(sim, self.controller)
         self.geometry = task_geometry(sim)
         self.fsm = LocoManipStateMachine(self.geometry, self.fsm_config)
+        self._check_every = max(1, round(self.fsm_config.check_period_s / sim.timestep))
+        self._ticks = 0
         self._pelvis_fid = self.robot.frame_id("pelvis")
         self._com_plan: TimedSegment | None = None
         self._posture_plan: TimedSegment | None = None
@@ -96,15 +100,25 @@ class LocoManipExpert:
 
     # ------------------------------------------------------------------ tick
     def tick(self) -> WbcSolution:
-        """Measure, step the state machine, set the references, solve; torques are written to ``ctrl``."""
+        """Measure and step the state machine (every ``check_period_s``; else its command), set the references,
+        solve; torques are written to ``ctrl``."""
         sim = self.sim
         t = sim.time
         t0 = time.perf_counter()  # the state read and model update belong to the QP tick's recorded time
         state = sim.read_state()
-        read_ms = (time.perf_counter() - t0) * 1e3
-        self.inputs = measure_fsm_inputs(sim, gait_done=self.gait_done)
-        self.command = self.fsm.step(self.inputs)
+        t1 = time.perf_counter()
+        read_ms = (t1 - t0) * 1e3
+        timer = sim.timer
+        if self._ticks % self._check_every == 0:  # measure and check the transitions (FsmConfig.check_period_s)
+            self.inputs = measure_fsm_inputs(sim, gait_done=self.gait_done)
+            t1 = timer.add(MEASURE, t1)
+            self.command = self.fsm.step(self.inputs)
+        else:  # in between: the present phase's command at this time
+            self.command = self.fsm.command(t, sim.grasp_active)
+        self._ticks += 1
+        t1 = timer.add(STATE_MACHINE, t1)
         self._apply(self.command, t)  # leaves the model at this state (payload changes and plans re-update it)
+        timer.add(REFERENCES, t1)
         self.solution = self.loop.tick(state, read_ms=read_ms)  # its tick time: state read + update + QP + ctrl
         return self.solution
 
@@ -171,15 +185,15 @@ class LocoManipExpert:
             self._plan_body(t)
         self._plans_seen = self.fsm.plan_count
         if self._posture_plan is not None:
-            c.posture.set_reference(*self._posture_plan.sample(t))
+            c.posture.set_reference(*self._posture_plan.sample(t), check=False)
         if cmd.walking:
             self.tracker.update(t)
         else:
             c.set_stance(True, True)
             if self._com_plan is not None:
-                c.com.set_reference(*self._com_plan.sample(t))
+                c.com.set_reference(*self._com_plan.sample(t), check=False)
             if self._pelvis_plan is not None:
-                c.pelvis.set_reference(*self._pelvis_plan.sample(t))
+                c.pelvis.set_reference(*self._pelvis_plan.sample(t), check=False)
         task = c.hands[GRASP_HAND]
         if cmd.hand is None:
             if task.enabled:
@@ -197,7 +211,8 @@ class LocoManipExpert:
         if h.frame == "walk":
             p, R, v, a = self._from_walk_frame(p, R, v, a)
         task.set_reference(
-            pin.SE3(R, p), np.concatenate([v, h.angular_velocity]), np.concatenate([a, h.angular_acceleration])
+            pin.SE3(R, p), np.concatenate([v, h.angular_velocity]), np.concatenate([a, h.angular_acceleration]),
+            check=False,
         )
 
     def _switch_grasp(self, active: bool, t: float) -> None:

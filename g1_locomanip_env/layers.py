@@ -21,6 +21,7 @@ wherever it is, at any distance).
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -33,6 +34,7 @@ from controllers.gait import GaitConfig, Pose2D
 from controllers.locomotion import GaitTracker
 from controllers.qp import FALLBACKS, WbcSolution
 from controllers.robot_model import PAYLOAD_FRAME
+from controllers.timing import REFERENCES, STATE_MACHINE
 from controllers.trajectory import TimedSegment
 from controllers.wbc import WbcConfig, WholeBodyController
 from g1_locomanip_env.expert import EXPERT_WBC_CONFIG, GRASP_HAND, LocoManipExpert
@@ -259,6 +261,7 @@ class ResidualLayer(_Layer):
 
     def run(self, a: NDArray[np.float64], n: int) -> StepRecord:
         sim, ex, g = self.sim, self.expert, self.governor
+        t0 = time.perf_counter()
         r = a * self.scales.scale()
         R = rz(pelvis_frame(sim.robot).yaw)
         walking = ex.command is not None and ex.command.walking
@@ -270,16 +273,19 @@ class ResidualLayer(_Layer):
         goal_shift = self._walk_goal_shift(r, R, walking)
         rec = StepRecord()
         limit = sim.bridge.tau_limit
+        timer = sim.timer
         for k in range(n):
             hand = self._hand.step(hand_cmd, sim.timestep)
             com = self._com.step(com_cmd, sim.timestep)
             ex.set_residual(self._hand_offset(hand), com if com.any() else None,
                             goal_shift if k == 0 else None, replan=(g.replan_m, g.replan_rad))
+            timer.add(REFERENCES, t0)  # the governor's part of this tick's references
             sol = ex.tick()
             sim.step_physics()
             rec.add(sol.tau / limit, sol)
             if sim.unstable():
                 break
+            t0 = time.perf_counter()
         return rec
 
     def _hand_offset(self, offset: NDArray[np.float64]) -> NDArray[np.float64] | None:
@@ -364,6 +370,8 @@ class TaskLayer(_Layer):
         dt = self.control_dt
         t = sim.time
         sim.read_state()
+        timer = sim.timer
+        t0 = time.perf_counter()
         # grasp: weld and payload, and the CoM reference from the combined CoM back over the stance
         engage = a[6] > 0 and not sim.grasp_active and at_grasp_pose(sim, self.fsm_config, rg.grasp_gate_m)
         if engage or (a[6] <= 0 and sim.grasp_active):
@@ -396,15 +404,18 @@ class TaskLayer(_Layer):
             if self.tracker.pattern is not None:
                 self.tracker.update(tk)
             if self._com_plan is not None:
-                c.com.set_reference(*self._com_plan.sample(tk))
+                c.com.set_reference(*self._com_plan.sample(tk), check=False)
             p = self._hand.step(self._hand_ref, sim.timestep)
             task.set_reference(pin.SE3(self._hand_rotation, p.copy()), np.concatenate([self._hand.v, np.zeros(3)]))
+            timer.add(REFERENCES, t0)
             sol = self.loop.tick()
             sim.step_physics()
             rec.add(sol.tau / limit, sol)
             if sim.unstable():
                 return rec
+            t0 = time.perf_counter()
         self.monitor.step(self.gait_done)
+        timer.add(STATE_MACHINE, t0)
         return rec
 
     def _walk_to(self, goal: Pose2D, t: float) -> None:

@@ -148,6 +148,8 @@ def _shared(
     metrics: dict,
 ) -> dict:
     stats = loop.stats
+    bare_ms = sim.bare_step_ms()
+    step_ms = wall_s / max(stats.ticks, 1) * 1e3
     return {
         "scenario": scenario,
         "seed": seed,
@@ -159,6 +161,11 @@ def _shared(
         "solver": solver,
         "qp": stats.summary(),
         "pinocchio_passes_per_tick": loop.pinocchio_passes_per_tick,
+        # wall time per 2 ms physics step, all in, against a bare mj_step of the scene measured in this run
+        "ms_per_physics_step": step_ms,
+        "bare_mj_step_ms": bare_ms,
+        "bare_mj_steps_per_physics_step": step_ms / bare_ms,
+        "stages": sim.timer.summary(),
         "eom_residual_max": stats.eom_residual_max,
         "friction_violation_max_n": stats.friction_violation_max_n,
         "torque_limit_violation_max_nm": stats.torque_limit_violation_max_nm,

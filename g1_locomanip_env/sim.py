@@ -10,7 +10,9 @@ scenarios, the measurements and the task status; the Gymnasium env wraps one. It
 * the grasp weld (``set_grasp``, ``grasp_active``), ``fallen()``, ``unstable()``, the object mass the controllers
   believe (``believed_object_mass_kg``: a perturbation may make the object heavier without telling them);
 * ``read_state()``: the robot's state in Pinocchio's convention with the robot model updated at it, read once per
-  physics step and shared by every consumer of that step.
+  physics step and shared by every consumer of that step;
+* ``timer``: the :class:`~controllers.timing.StageTimer` of the loop running on it (state read, model update and
+  physics are charged here, the other stages by the expert, the controller and the env; cleared at reset).
 
 NOTE: ``read_state`` caches per physics step. Code that writes ``data.qpos`` / ``data.qvel`` itself calls
 :meth:`G1Sim.forward` (or :meth:`G1Sim.set_state`) afterwards, so the next read sees the new state.
@@ -19,6 +21,7 @@ NOTE: ``read_state`` caches per physics step. Code that writes ``data.qpos`` / `
 from __future__ import annotations
 
 import math
+import time
 
 import mujoco
 import numpy as np
@@ -27,6 +30,7 @@ from numpy.typing import NDArray
 
 from controllers.robot_model import G1WholeBodyModel
 from controllers.state import RobotState
+from controllers.timing import MODEL_UPDATE, PHYSICS, STATE_READ, StageTimer
 from g1_locomanip_env.bridge import MujocoPinocchioBridge
 from g1_locomanip_env.config import SceneConfig, SimConfig
 from g1_locomanip_env.scene import STAND_KEY, build_model
@@ -64,6 +68,8 @@ class G1Sim:
         self._state: RobotState | None = None
         self._state_key: tuple[int, float] | None = None
         self._revision: int | None = None
+        #: Per-stage times of each physics step (cleared at reset).
+        self.timer = StageTimer()
         self._build(scene or SceneConfig())
         #: Episodes started (resets); a controller built for one episode can tell when another has begun.
         self.reset_count = 0
@@ -97,6 +103,7 @@ class G1Sim:
             raise ValueError(f"believed_object_mass_kg must be finite and > 0, got {mass!r}")
         self.believed_object_mass_kg = float(mass)
         self.robot.detach_payload()
+        self.timer.clear()
         self._reset_data()
         self.reset_count += 1
 
@@ -119,8 +126,23 @@ class G1Sim:
 
     def step_physics(self, n: int = 1) -> None:
         """Advance MuJoCo by ``n`` timesteps with the present ``ctrl`` and applied forces."""
+        t0 = time.perf_counter()
         mujoco.mj_step(self.model, self.data, nstep=n)
         self._epoch += 1
+        self.timer.end_ticks(n, PHYSICS, t0)
+
+    def bare_step_ms(self, n: int = 2000, block: int = 50) -> float:
+        """The cost of a bare ``mj_step`` of this scene at its present state (ms, median over blocks of ``block``
+        steps with the present ``ctrl``; each block starts again from the present state). Runs on a copy: the
+        simulation is not touched. The yardstick of the loop's overhead: all-in ms per physics step / this."""
+        scratch = mujoco.MjData(self.model)
+        per_step = []
+        for _ in range(max(n // block, 1)):
+            mujoco.mj_copyData(scratch, self.model, self.data)
+            t0 = time.perf_counter()
+            mujoco.mj_step(self.model, scratch, nstep=block)
+            per_step.append((time.perf_counter() - t0) / block)
+        return float(np.median(per_step) * 1e3)
 
     def forward(self) -> None:
         """Recompute MuJoCo's derived quantities at the present ``qpos`` / ``qvel`` (after writing them)."""
@@ -139,13 +161,16 @@ class G1Sim:
         One bridge read and one Pinocchio pass per physics step: later calls in the same step return the same
         state and only run the pass again if the model was moved meanwhile (another state, a payload change).
         """
+        t = time.perf_counter()
         key = (self._epoch, self.data.time)
         if self._state is None or self._state_key != key:
             self._state, self._state_key = self.bridge.state(self.data), key
             self._revision = None
+            t = self.timer.add(STATE_READ, t)
         if self._revision != self.robot.revision:
             self.robot.update(self._state.q, self._state.v)
             self._revision = self.robot.revision
+            self.timer.add(MODEL_UPDATE, t)
         return self._state
 
     def pinocchio_state(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:

@@ -1,7 +1,8 @@
 """The control loop on the simulator: every physics step (2 ms) one whole-body-controller tick, then ``mj_step``.
 
 Tick = state read (:meth:`G1Sim.read_state`: bridge + Pinocchio update, once per physics step) -> tasks -> QP build
-and solve -> ``ctrl`` write; it is timed as a whole for the diagnostics. The MuJoCo timestep equals the
+and solve -> ``ctrl`` write; it is timed as a whole for the diagnostics, and stage by stage in
+``sim.timer``. The MuJoCo timestep equals the
 controller's ``dt``: one QP per physics step, with the torque held over it (zero-order hold).
 """
 
@@ -12,6 +13,7 @@ import time
 from controllers.diagnostics import QPStats
 from controllers.qp import WbcSolution
 from controllers.state import RobotState
+from controllers.timing import TORQUE_WRITE
 from controllers.wbc import WholeBodyController
 from g1_locomanip_env.sim import G1Sim
 
@@ -25,6 +27,7 @@ class WbcLoop:
         if abs(sim.timestep - controller.config.dt) > 1e-12:
             raise ValueError(f"MuJoCo timestep {sim.timestep} s must equal the controller dt {controller.config.dt} s")
         self.sim, self.controller = sim, controller
+        controller.attach_timer(sim.timer)  # the controller's stages go to the sim's per-stage timer
         self.stats = QPStats()
         self.last: WbcSolution | None = None
         self._passes0 = sim.robot.update_count
@@ -44,8 +47,10 @@ class WbcLoop:
         if state is None:
             state = self.sim.read_state()
         sol = self.controller.compute(state, model_updated=True)
+        t = time.perf_counter()
         self.sim.bridge.write_torques(self.sim.data, sol.tau)
-        self.stats.record(sol, (time.perf_counter() - t0) * 1e3 + read_ms)
+        t = self.sim.timer.add(TORQUE_WRITE, t)
+        self.stats.record(sol, (t - t0) * 1e3 + read_ms)
         self.last = sol
         return sol
 

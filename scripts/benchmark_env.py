@@ -7,8 +7,10 @@ Each mode runs the scripted expert (``ScriptedExpert``; residual: the zero actio
 ``g1_locomanip_env.rollout.rollout``) and times every ``env.step`` (the policy's own time is not counted: the
 expert's action is computed outside the timed call, except in torque mode where the expert's QP is the action).
 Reports steps per second over the episodes (total steps / total step time), the median step time, the
-simulated-to-wall-clock ratio, the Pinocchio passes per physics step (robot model updates by anyone) and the
-episode outcome. At the default 50 Hz, 100 steps/s is 2x real time.
+simulated-to-wall-clock ratio, the Pinocchio passes per physics step (robot model updates by anyone), the
+episode outcome, and the time of each stage of a physics step (``stages``, medians / p99 / means over the
+episodes' physics steps; ``env``: the env's own work per step) with the all-in time per physics step in bare
+``mj_step`` s of the scene. At the default 50 Hz, 100 steps/s is 2x real time.
 Run it on a quiet machine, one process: it measures one core.
 """
 
@@ -24,6 +26,7 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 import gymnasium as gym  # noqa: E402
 import numpy as np  # noqa: E402
 
+from controllers.timing import format_stage_table, summarize_stage_times  # noqa: E402
 from g1_locomanip_env import ACTION_MODES, ENV_ID  # noqa: E402
 from g1_locomanip_env.cli import non_negative_int, positive_int, write_json  # noqa: E402
 from g1_locomanip_env.policies import PolicySpec, make_policy  # noqa: E402
@@ -38,8 +41,12 @@ def run_mode(mode: str, episodes: int, seed: int, max_steps: int | None) -> dict
     expert = make_policy(PolicySpec(kind="expert"))
     robot = env.unwrapped.robot
     passes0 = robot.update_count
-    runs = [rollout(env, expert, seed + i, time_steps=True) for i in range(episodes)]
+    runs, stage_ms = [], []
+    for i in range(episodes):
+        runs.append(rollout(env, expert, seed + i, time_steps=True))
+        stage_ms.append(env.unwrapped.sim.timer.times_ms())  # (the timer restarts at each reset)
     passes = robot.update_count - passes0
+    bare_ms = env.unwrapped.sim.bare_step_ms()
     env.close()
     step_s = np.concatenate([r.step_times_s for r in runs])
     dt = env.unwrapped.control_dt
@@ -53,6 +60,10 @@ def run_mode(mode: str, episodes: int, seed: int, max_steps: int | None) -> dict
         "step_ms_p99": float(np.percentile(step_s, 99) * 1e3),
         "real_time_factor": len(step_s) * dt / total,
         "control_dt_s": dt,
+        "ms_per_physics_step": total / (len(step_s) * env.unwrapped.n_substeps) * 1e3,
+        "bare_mj_step_ms": bare_ms,
+        "bare_mj_steps_per_physics_step": total / (len(step_s) * env.unwrapped.n_substeps) * 1e3 / bare_ms,
+        "stages": summarize_stage_times(np.concatenate(stage_ms)),
         "episodes": [{"seed": r.summary.seed, "steps": r.summary.steps, "success": r.summary.success,
                       "fallen": r.summary.fell, "phase": r.summary.final_phase} for r in runs],
     }
@@ -80,6 +91,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{mode:<10}{r['steps']:>7}{r['steps_per_s']:>10.1f}{r['step_ms_median']:>11.2f}"
               f"{r['step_ms_p99']:>9.2f}{r['real_time_factor']:>8.2f}"
               f"{r['pinocchio_passes_per_physics_step']:>8.3f}  {outcome}")
+    for mode, r in results.items():
+        print(f"\n{mode}: {r['ms_per_physics_step']:.3f} ms per physics step all in = "
+              f"{r['bare_mj_steps_per_physics_step']:.1f} bare mj_steps ({r['bare_mj_step_ms']:.4f} ms)")
+        print(format_stage_table(r["stages"]))
     if args.json:
         write_json(args.json, {"env_id": ENV_ID, "modes": results})
     return 0

@@ -21,6 +21,7 @@ import sys
 from pathlib import Path
 
 from controllers.solvers import SOLVERS
+from controllers.timing import format_stage_table
 from g1_locomanip_env.scenarios import (
     PUSH_DIRECTIONS,
     WALK_DIRECTIONS,
@@ -106,9 +107,12 @@ def _metrics_table(result: dict) -> str:
         ("EoM residual max", f"{result['eom_residual_max']:.1e}"),
         ("sim / wall time", f"{result['sim_time_s']:.1f} s / {result['wall_time_s']:.1f} s "
                             f"(x{m['real_time_factor']:.2f} real time)"),
+        ("per physics step, all in", f"{result['ms_per_physics_step']:.3f} ms = "
+                                     f"{result['bare_mj_steps_per_physics_step']:.1f} bare mj_steps "
+                                     f"({result['bare_mj_step_ms']:.4f} ms each)"),
     ]
     width = max(len(k) for k, _ in rows)
-    return "\n".join(f"{k.ljust(width)}  {v}" for k, v in rows)
+    return "\n".join(f"{k.ljust(width)}  {v}" for k, v in rows) + "\n\n" + format_stage_table(result["stages"])
 
 
 def main(argv: list[str] | None = None) -> int:

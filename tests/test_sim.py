@@ -140,6 +140,32 @@ def test_one_state_read_and_one_pinocchio_pass_per_physics_step(sim):
     sim.reset()
 
 
+def test_stage_times_add_up_to_the_tick(sim):
+    """The per-stage timer of a physics step: the stages from the state read to the torque write lie inside the
+    tick's own measured span (state read -> ctrl) and cover nearly all of it; one row per physics step."""
+    from controllers.timing import STAGES
+    from g1_locomanip_env.expert import LocoManipExpert
+
+    sim.reset()
+    expert = LocoManipExpert(sim)
+    n = 60
+    for _ in range(n):
+        expert.tick()
+        sim.step_physics()
+    rows = sim.timer.times_ms()
+    assert rows.shape == (n, len(STAGES))
+    tick = [STAGES.index(s) for s in ("state_read", "model_update", "tasks", "qp_build", "qp_solve", "qp_check",
+                                      "torque_write")]
+    covered = rows[1:, tick].sum(axis=1)  # (the first row also holds the expert's own first read, at its reset)
+    measured = np.asarray(expert.loop.stats.tick_ms)[1:]
+    assert np.all(covered <= measured + 1e-3)
+    assert np.median(covered / measured) > 0.8
+    assert np.all(rows[:, STAGES.index("physics")] > 0) and np.all(rows[:, STAGES.index("qp_solve")] > 0)
+    assert np.count_nonzero(rows[:, STAGES.index("measure")]) == n // 10  # the state machine's 50 Hz checks
+    sim.reset()
+    assert sim.timer.ticks == 0
+
+
 def test_instability_is_detected():
     sim = G1Sim()
     sim.data.qvel[:] = 1e12  # MuJoCo's acceleration blows up and it resets itself, with a warning

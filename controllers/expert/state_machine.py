@@ -110,6 +110,10 @@ class FsmConfig:
     step_back_m: float = 0.25
     #: Object counts as dropped below this height when not held and not on a table (m).
     drop_height_m: float = 0.4
+    #: How often a runner measures the inputs and checks the transitions (:meth:`LocoManipStateMachine.step`); the
+    #: command (the hand's reference) is sampled every control tick in between (:meth:`~LocoManipStateMachine.
+    #: command`). Every condition the state machine checks holds for tenths of seconds, so 50 Hz loses nothing.
+    check_period_s: float = 0.02
     timeouts_s: dict[str, float] = field(
         default_factory=lambda: {
             "IDLE": 5.0,
@@ -129,7 +133,7 @@ class FsmConfig:
     def __post_init__(self) -> None:
         for name in ("idle_s", "settle_s", "settle_speed_mps", "ready_s", "reach_s", "approach_s",
                      "grasp_tolerance_m", "lift_s", "place_descent_s", "place_press_mps",
-                     "release_s", "retreat_up_s"):
+                     "release_s", "retreat_up_s", "check_period_s"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"FsmConfig.{name} must be finite and > 0, got {value}")
@@ -293,7 +297,7 @@ class LocoManipStateMachine:
             self._check_failures(x)
         if self.phase not in (Phase.DONE, Phase.FAILED):
             self._advance(x)
-        return self._command(x)
+        return self.command(x.t, x.weld_engaged)
 
     def _check_failures(self, x: FsmInputs) -> None:
         g, c = self.geometry, self.config
@@ -432,7 +436,9 @@ class LocoManipStateMachine:
                 self._enter(P.DONE, x.t)
 
     # ------------------------------------------------------------------ output
-    def _command(self, x: FsmInputs) -> FsmCommand:
+    def command(self, t: float, weld_engaged: bool) -> FsmCommand:
+        """The command at time ``t`` in the present phase, without measuring or checking transitions (between two
+        :meth:`step` s; ``weld_engaged``: the weld as it is now)."""
         P = Phase
         walking = self.phase in (P.WALK_TO_TABLE, P.WALK_WITH_OBJECT) or (
             self.phase is P.RETREAT and self._retreat_stage == 1
@@ -443,23 +449,23 @@ class LocoManipStateMachine:
         if self._path is None:
             hand = None
         elif self.phase is P.PLACE:
-            hand = self._place_reference(x)
+            hand = self._place_reference(t)
         else:
-            hand = self._path.sample(x.t)
-        payload = self.weld and x.weld_engaged
+            hand = self._path.sample(t)
+        payload = self.weld and weld_engaged
         return FsmCommand(self.phase, hand, walking, goal, self.weld, payload, self.failure_reason)
 
-    def _place_reference(self, x: FsmInputs) -> HandCommand:
+    def _place_reference(self, t: float) -> HandCommand:
         """The object's centre descends to the clearance above the target, then is pressed down slowly until the
         object rests on the surface."""
-        cmd = self._path.sample(x.t)
-        tau = x.t - self._path.t0
+        cmd = self._path.sample(t)
+        tau = t - self._path.t0
         if tau <= self._path.duration:
             return cmd
         if self._press_t0 is None:
-            self._press_t0 = x.t
+            self._press_t0 = t
         v = np.array([0.0, 0.0, -self.config.place_press_mps])
-        p = cmd.position + v * (x.t - self._press_t0)
+        p = cmd.position + v * (t - self._press_t0)
         zero = np.zeros(3)
         return HandCommand(p, cmd.rotation, v, zero, zero, zero, point="object")
 

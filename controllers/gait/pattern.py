@@ -182,6 +182,10 @@ class WalkingPattern:
             None if com_vel is None else np.asarray(com_vel[:2], dtype=float),
             None if com_acc is None else np.asarray(com_acc[:2], dtype=float),
         )
+        # the CoM references in 3-d (z at the constant height, its rates 0), read per tick by sample()
+        n3 = len(self._times)
+        self._com3 = tuple(np.column_stack([xy, np.full(n3, z)]) for xy, z in
+                           ((self._com.com, self.com_height), (self._com.com_vel, 0.0), (self._com.com_acc, 0.0)))
 
     # ------------------------------------------------------------------ reference construction
     def _stance_sole(self, i: int) -> NDArray[np.float64]:
@@ -244,13 +248,12 @@ class WalkingPattern:
             phase = "single"
         elif self.done(t):
             phase = "done"
-        c = self._com
-        zero = np.zeros(1)
+        com, com_vel, com_acc = self._com3
         return GaitSample(
             t=t,
-            com=np.concatenate([c.com[k], [self.com_height]]),
-            com_vel=np.concatenate([c.com_vel[k], zero]),
-            com_acc=np.concatenate([c.com_acc[k], zero]),
+            com=com[k].copy(),
+            com_vel=com_vel[k].copy(),
+            com_acc=com_acc[k].copy(),
             zmp_ref=self._zmp_ref[k].copy(),
             feet=feet,
             phase=phase,

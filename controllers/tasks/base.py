@@ -7,6 +7,10 @@ and a drift ``J_dot v`` (k,). Its desired acceleration is
 
 and the QP minimises ``|| W^(1/2) (J qdd + J_dot v - a_des) ||^2``. Tasks only read the robot model; they never
 touch the solver.
+
+References: every ``set_reference`` checks its input (shape, finiteness) and copies it. The planners that set
+references every tick from their own freshly computed arrays (gait, state machine, plans) pass ``check=False``:
+the arrays are then taken as they are (float64, the right shape, not modified afterwards by the caller).
 """
 
 from __future__ import annotations
@@ -59,8 +63,9 @@ class Task(abc.ABC):
         self.enabled = True
         self.set_gains(kp, kd)
         self.set_weight(weight)
-        self._ref_vel = np.zeros(dim)
-        self._ref_acc = np.zeros(dim)
+        self._zeros = np.zeros(dim)  # the feed-forward of none (never written to)
+        self._ref_vel = self._zeros
+        self._ref_acc = self._zeros
 
     def set_gains(self, kp: ArrayLike, kd: ArrayLike | None = None) -> None:
         self.kp = _per_axis(f"{self.name}.kp", kp, self.dim)
@@ -69,9 +74,13 @@ class Task(abc.ABC):
     def set_weight(self, weight: ArrayLike) -> None:
         self.weights = _per_axis(f"{self.name}.weight", weight, self.dim)
 
-    def _set_feedforward(self, vel: ArrayLike | None, acc: ArrayLike | None) -> None:
-        self._ref_vel = self._vector("velocity", vel, self.dim)
-        self._ref_acc = self._vector("acceleration", acc, self.dim)
+    def _set_feedforward(self, vel: ArrayLike | None, acc: ArrayLike | None, check: bool = True) -> None:
+        if check:
+            self._ref_vel = self._vector("velocity", vel, self.dim)
+            self._ref_acc = self._vector("acceleration", acc, self.dim)
+        else:  # the planners' per-tick path: float arrays of the right shape, owned by the task from here
+            self._ref_vel = self._zeros if vel is None else vel
+            self._ref_acc = self._zeros if acc is None else acc
 
     def _vector(self, what: str, value: ArrayLike | None, dim: int) -> NDArray[np.float64]:
         if value is None:

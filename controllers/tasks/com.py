@@ -27,10 +27,12 @@ class CoMTask(Task):
         self.offset = None if offset is None else self._vector("offset", offset, 3)
 
     def set_reference(
-        self, position: ArrayLike, velocity: ArrayLike | None = None, acceleration: ArrayLike | None = None
+        self, position: ArrayLike, velocity: ArrayLike | None = None, acceleration: ArrayLike | None = None, *,
+        check: bool = True,
     ) -> None:
-        self.position_ref = self._vector("position", position, 3)
-        self._set_feedforward(velocity, acceleration)
+        """Position, velocity, acceleration (3,) in the world; ``check=False``: no checks, no copies."""
+        self.position_ref = self._vector("position", position, 3) if check else position
+        self._set_feedforward(velocity, acceleration, check)
 
     def error_terms(self, robot: G1WholeBodyModel):
         d = robot.data

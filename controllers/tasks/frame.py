@@ -41,9 +41,15 @@ class FrameTask(Task):
         self.offset = None if offset is None else self._vector("offset", offset, 3)
 
     def set_reference(
-        self, pose: pin.SE3, velocity: ArrayLike | None = None, acceleration: ArrayLike | None = None
+        self, pose: pin.SE3, velocity: ArrayLike | None = None, acceleration: ArrayLike | None = None, *,
+        check: bool = True,
     ) -> None:
-        """Pose in the world; velocity ``[p_dot; omega]`` and acceleration in world axes (6,)."""
+        """Pose in the world; velocity ``[p_dot; omega]`` and acceleration in world axes (6,). ``check=False``:
+        the per-tick path (module :mod:`controllers.tasks.base`): no checks, no copies."""
+        if not check:
+            self.pose_ref = pose
+            self._set_feedforward(velocity, acceleration, check=False)
+            return
         if not isinstance(pose, pin.SE3):
             raise ValueError(f"{self.name}: reference pose must be a pinocchio.SE3, got {type(pose).__name__}")
         if not (np.isfinite(pose.translation).all() and np.isfinite(pose.rotation).all()):

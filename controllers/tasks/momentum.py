@@ -28,6 +28,6 @@ class AngularMomentumTask(Task):
         self._set_feedforward(None, rate)
 
     def error_terms(self, robot: G1WholeBodyModel):
-        d = robot.data
-        J = d.Ag[3:]
-        return self._zero, self.momentum_ref - J @ robot.v, J, (d.dAg @ robot.v)[3:]
+        Ag, dAg = robot.centroidal_map()
+        J = Ag[3:]
+        return self._zero, self.momentum_ref - J @ robot.v, J, (dAg @ robot.v)[3:]

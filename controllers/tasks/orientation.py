@@ -35,7 +35,14 @@ class OrientationTask(Task):
         rotation: NDArray[np.float64],
         angular_velocity: ArrayLike | None = None,
         angular_acceleration: ArrayLike | None = None,
+        *,
+        check: bool = True,
     ) -> None:
+        """World rotation (3, 3), angular velocity and acceleration (3,); ``check=False``: no checks, no copies."""
+        if not check:
+            self.rotation_ref = rotation
+            self._set_feedforward(angular_velocity, angular_acceleration, check=False)
+            return
         R = np.array(rotation, dtype=float)
         if R.shape != (3, 3) or not np.isfinite(R).all() or np.abs(R.T @ R - _I3).max() > 1e-6:
             raise ValueError(f"{self.name}: reference must be a 3x3 rotation matrix")

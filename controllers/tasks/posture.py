@@ -28,10 +28,12 @@ class PostureTask(Task):
         self._drift = np.zeros(na)
 
     def set_reference(
-        self, joints: ArrayLike, velocity: ArrayLike | None = None, acceleration: ArrayLike | None = None
+        self, joints: ArrayLike, velocity: ArrayLike | None = None, acceleration: ArrayLike | None = None, *,
+        check: bool = True,
     ) -> None:
-        self.joints_ref = self._vector("joints", joints, self.dim)
-        self._set_feedforward(velocity, acceleration)
+        """Joint positions, velocities, accelerations (na,); ``check=False``: no checks, no copies."""
+        self.joints_ref = self._vector("joints", joints, self.dim) if check else joints
+        self._set_feedforward(velocity, acceleration, check)
 
     def error_terms(self, robot: G1WholeBodyModel):
         q, v = robot.q, robot.v

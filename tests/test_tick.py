@@ -1,0 +1,169 @@
+"""The optimised control tick against straightforward references (Pinocchio only): contact Jacobians from the sole
+Jacobians, the QP assembly, the torques, the precomputed trajectory coefficients, the stage timer."""
+
+import dataclasses
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from controllers.contacts import FootContacts
+from controllers.diagnostics import CONTACT_MODES, QPStats
+from controllers.solvers import ProxsuiteSolver, QPProblem
+from controllers.state import RobotState
+from controllers.timing import STAGES, StageTimer, summarize_stage_times
+from controllers.trajectory import QuinticSegment, SO3Path, so3_exp
+from controllers.wbc import WbcConfig, WholeBodyController
+from tests.conftest import random_state, standing_state
+
+MASKS = {"double": (True, True), "left": (True, False), "right": (False, True)}
+
+
+def test_contact_jacobians_from_the_soles_equal_the_points_own(robot):
+    rng = np.random.default_rng(3)
+    contacts = FootContacts()
+    for _ in range(10):
+        robot.update(*random_state(robot, rng))
+        out = contacts.jacobian(robot, np.zeros((3 * contacts.n_points, robot.nv)))
+        np.testing.assert_allclose(out, contacts.point_jacobians(robot), rtol=0, atol=1e-12)
+
+
+def _recorded_states(robot, n=6, seed=0):
+    """Standing, perturbed: joints off the stand pose by up to 0.15 rad, random velocities."""
+    rng = np.random.default_rng(seed)
+    q0, _ = standing_state(robot)
+    for _ in range(n):
+        q = q0.copy()
+        q[7:] = np.clip(q[7:] + rng.uniform(-0.15, 0.15, robot.na), robot.q_lower, robot.q_upper)
+        yield q, rng.normal(0.0, 0.3, robot.nv)
+
+
+def _reference_problem(ctrl, terms, mask) -> QPProblem:
+    """The QP of controllers.qp assembled the plain way: point Jacobians frame by frame, dense formulas."""
+    robot, contacts, cfg = ctrl.robot, ctrl.contacts, ctrl.qp.config
+    nv, na, nc, nb = robot.nv, robot.na, contacts.n_points, robot.nv - robot.na
+    M, h = robot.data.M.copy(), robot.data.nle.copy()
+    Jc = contacts.point_jacobians(robot)
+    J = np.vstack([t.J for t in terms])
+    W = np.diag(np.concatenate([t.weights for t in terms]))
+    rhs = np.concatenate([t.rhs for t in terms])
+    E = np.hstack([M[nb:], -Jc[:, nb:].T])
+    h_a = h[nb:]
+    n = nv + 3 * nc
+    H = cfg.reg_tau * E.T @ E + np.diag(np.r_[np.full(nv, cfg.reg_qdd), np.full(3 * nc, cfg.reg_f)])
+    H[:nv, :nv] += J.T @ W @ J
+    g = cfg.reg_tau * E.T @ h_a
+    g[:nv] -= J.T @ W @ rhs
+    A = np.hstack([M[:nb], -Jc[:, :nb].T])
+    b = -h[:nb]
+    nf = contacts.config.n_faces
+    friction = np.zeros((nc * nf, n))
+    for k in range(nc):
+        friction[k * nf:(k + 1) * nf, nv + 3 * k:nv + 3 * k + 3] = contacts.pyramid
+    cop = np.zeros((nc, n))
+    cop[:, nv + 2::3] = contacts.cop_rows
+    C = np.vstack([friction, cop, E])
+    points = np.asarray(mask, dtype=bool)
+    feet_on = points.reshape(2, -1).any(axis=1)
+    inf = 1e20
+    l = np.r_[np.full(nc * nf, -inf), np.where(np.repeat(feet_on, nc // 2), 0.0, -inf), -robot.tau_max - h_a]
+    u = np.r_[np.where(np.repeat(points, nf), 0.0, inf), np.full(nc, inf), robot.tau_max - h_a]
+    l_box, u_box = np.full(n, -inf), np.full(n, inf)
+    T = cfg.limit_horizon_s
+    for j in range(na):
+        qj, vj = robot.q[7 + j], robot.v[6 + j]
+        lo = 2 * (robot.q_lower[j] + cfg.limit_margin_rad - qj - vj * T) / T**2
+        hi = 2 * (robot.q_upper[j] - cfg.limit_margin_rad - qj - vj * T) / T**2
+        lo, hi = sorted((min(max(lo, -cfg.qdd_max), cfg.qdd_max), min(max(hi, -cfg.qdd_max), cfg.qdd_max)))
+        l_box[nb + j], u_box[nb + j] = lo, hi
+    fz = contacts.config
+    for k in range(nc):
+        s = slice(nv + 3 * k, nv + 3 * k + 3)
+        l_box[s] = [-inf, -inf, fz.fz_min_n] if points[k] else 0.0
+        u_box[s] = [inf, inf, fz.fz_max_n] if points[k] else 0.0
+    return QPProblem(H, g, A, b, C, l, u, l_box, u_box)
+
+
+@pytest.mark.parametrize("mode", list(MASKS))
+def test_qp_assembly_and_torques_equal_the_straightforward_ones(robot, mode):
+    """On recorded states and each contact mode: the same QP data to 1e-12 (relative to each matrix's scale), the
+    same torques to the solver's tolerance as the reference problem solved from scratch."""
+    ctrl = WholeBodyController(robot, WbcConfig())
+    for q, v in _recorded_states(robot):
+        ctrl.hold_current(RobotState(q=q, v=v))
+        ctrl.com.set_reference(robot.com(robot.q) + [0.01, -0.005, 0.0])
+        ctrl.set_hand_active("left_rubber_hand", True)
+        ctrl.set_stance(*MASKS[mode])
+        robot.update(q, v)
+        terms = [t.compute(robot) for t in ctrl.tasks.values() if t.enabled]
+        mask = ctrl.contacts.point_mask(ctrl.stance)
+        ref = _reference_problem(ctrl, terms, mask)
+        got = ctrl.qp.build(terms, mask)
+        for name in (f.name for f in dataclasses.fields(QPProblem)):
+            a, b = getattr(got, name), getattr(ref, name)
+            scale = max(np.abs(b[np.abs(b) < 1e19]).max(initial=0.0), 1.0)
+            np.testing.assert_allclose(a, b, rtol=0, atol=1e-12 * scale, err_msg=name)
+        sol = ctrl.qp.solve(terms, mask)
+        assert sol.fallback is None
+        raw = ProxsuiteSolver(ctrl.qp.n, ctrl.qp.n_eq, ctrl.qp.n_in).solve(ref, warm=False)
+        assert raw.ok
+        y = raw.x
+        tau_ref = np.hstack([robot.data.M[6:], -ctrl.contacts.point_jacobians(robot)[:, 6:].T]) @ y \
+            + robot.data.nle[6:]
+        np.testing.assert_allclose(sol.tau, np.clip(tau_ref, -robot.tau_max, robot.tau_max), atol=1e-4)
+
+
+def test_quintic_and_so3_paths_from_precomputed_coefficients_equal_the_direct_formulas():
+    seg = QuinticSegment.between(np.zeros(23), np.linspace(-1, 1, 23), 1.3, v0=0.5, a1=-2.0)
+    c, T = seg.coeffs, seg.duration
+    for t in (-0.2, 0.0, 0.4, 1.3, 2.0):
+        s = min(max(t / T, 0.0), 1.0)
+        p = c[0] + s * (c[1] + s * (c[2] + s * (c[3] + s * (c[4] + s * c[5]))))
+        v = (c[1] + s * (2 * c[2] + s * (3 * c[3] + s * (4 * c[4] + s * 5 * c[5])))) / T
+        a = (2 * c[2] + s * (6 * c[3] + s * (12 * c[4] + s * 20 * c[5]))) / T**2
+        for got, want in zip(seg.sample(t), (p, v, a), strict=True):
+            np.testing.assert_allclose(got, want, rtol=0, atol=1e-12 * max(1.0, np.abs(want).max()))
+    scalar = QuinticSegment.between(0.0, 2.0, 1.0).sample(0.5)
+    assert all(np.ndim(x) == 0 for x in scalar) and scalar[0] == pytest.approx(1.0)
+    R0, R1 = pin.rpy.rpyToMatrix(0.3, -0.2, 1.0), pin.rpy.rpyToMatrix(-0.5, 0.4, 0.2)
+    for path in (SO3Path(R0, R1, 2.0), SO3Path(R0, R0, 1.0)):
+        for t in (0.0, 0.3, 1.0, 2.5):
+            x = min(max(t / path.duration, 0.0), 1.0)
+            s = x**3 * (10 - 15 * x + 6 * x**2)
+            np.testing.assert_allclose(path.sample(t)[0], R0 @ so3_exp(s * path.axis_angle), atol=1e-14)
+
+
+def test_stage_timer_rows_and_summary():
+    timer = StageTimer(capacity=4)
+    t = timer.add(0, 0.0)  # (an absurd start: the first stage takes "now" seconds)
+    timer.charge(1, 0.5)
+    timer.end_tick()
+    timer.end_ticks(2, len(STAGES) - 1, t)
+    assert timer.ticks == 3
+    rows = timer.times_ms()
+    assert rows.shape == (3, len(STAGES)) and rows[0, 1] == 500.0 and rows[1, -1] == rows[2, -1]
+    for _ in range(10):
+        timer.end_tick()
+    assert 4 <= timer.ticks < 8  # bounded memory
+    s = summarize_stage_times(rows)
+    assert set(s) == {*STAGES, "total"}
+    assert s["total"]["mean_ms"] == pytest.approx(rows.sum(axis=1).mean())
+    assert sum(v["share"] for k, v in s.items() if k != "total") == pytest.approx(1.0)
+    timer.clear()
+    assert timer.ticks == 0
+    with pytest.raises(ValueError, match="capacity"):
+        StageTimer(capacity=1)
+
+
+def test_qp_stats_by_contact_mode(robot):
+    q, v = standing_state(robot)
+    ctrl = WholeBodyController(robot, WbcConfig())
+    ctrl.hold_current(RobotState(q=q, v=v))
+    stats = QPStats()
+    for mode in ("double", "left", "left", "right"):
+        ctrl.set_stance(*MASKS[mode])
+        stats.record(ctrl.compute(RobotState(q=q, v=v)), 0.1)
+    modes = stats.summary()["by_contact_mode"]
+    assert set(modes) <= set(CONTACT_MODES)
+    assert {m: s["ticks"] for m, s in modes.items()} == {"double": 1, "left": 2, "right": 1}
+    assert all(s["iterations_max"] >= 0 and s["solve_ms_median"] > 0 for s in modes.values())

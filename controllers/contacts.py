@@ -28,20 +28,11 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from controllers.robot_description import (
-    FEET,
-    contact_frame_names,
-    foot_contact_points,
-    sole_frame_name,
-    sole_offset,
-)
+from controllers.robot_description import FEET, contact_frame_names, foot_contact_points
 from controllers.robot_model import G1WholeBodyModel
 
 __all__ = ["ContactConfig", "FootContacts"]
 
-
-def _skew(w: NDArray[np.float64]) -> NDArray[np.float64]:
-    return np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -87,17 +78,6 @@ class FootContacts:
         #: (n_cop_rows, n_points) centre-of-pressure rows on the normal forces: cop_rows @ fz >= 0.
         self.cop_rows = self._cop_rows()
         self._masks: dict[tuple[bool, bool], NDArray[np.bool_]] = {}
-        # Point Jacobians from each sole's: a point at r = R o from the sole (o: its offset in the sole frame, the
-        # two frames share their axes) moves with v_sole + omega x r, so J_point = J_lin - [r]x J_ang. The stacked
-        # [r_i]x (k * 3, 3) are linear in the stacked r (3 k,): a constant map.
-        self._soles = tuple(sole_frame_name(foot) for foot in FEET)
-        self._offsets = tuple(foot_contact_points(foot) - sole_offset(foot) for foot in FEET)  # (k, 3) each
-        k = self.points_per_foot
-        skew_map = np.zeros((k, 3, 3, k, 3))
-        for i in range(k):
-            for a in range(3):
-                skew_map[i, :, :, i, a] = _skew(np.eye(3)[a])
-        self._skew_map = skew_map.reshape(9 * k, 3 * k)
 
     def point_mask(self, feet_in_contact: tuple[bool, bool]) -> NDArray[np.bool_]:
         """Which of the eight points are active, from ``(left, right)`` stance flags (one read-only array per
@@ -110,21 +90,12 @@ class FootContacts:
         return mask
 
     def jacobian(self, robot: G1WholeBodyModel, out: NDArray[np.float64]) -> NDArray[np.float64]:
-        """Stacked point Jacobians (3 n_points, nv): linear rows in world axes, written into ``out``; computed from
-        each sole's Jacobian and the points' lever arms (equal to the points' own frame Jacobians)."""
-        k, nv = self.points_per_foot, robot.nv
-        for j, (sole, offsets) in enumerate(zip(self._soles, self._offsets, strict=True)):
-            fid = robot.frame_id(sole)
-            r = offsets @ robot.placement(fid).rotation.T  # (k, 3) lever arms in the world
-            J = robot.jacobian_lwa(fid)
-            lever = (self._skew_map @ r.ravel()).reshape(3 * k, 3) @ J[3:]  # (3 k, nv): [r_i]x J_ang
-            np.subtract(J[:3], lever.reshape(k, 3, nv), out=out[3 * k * j : 3 * k * (j + 1)].reshape(k, 3, nv))
+        """Stacked point Jacobians (3 n_points, nv): linear rows in world axes, written into ``out``. (From each
+        sole's Jacobian and the points' lever arms, J_lin - [r]x J_ang, it takes more numpy calls than these eight
+        Pinocchio calls: measured 68-79 us against 40 us a tick.)"""
+        for i, frame in enumerate(self.frames):
+            out[3 * i : 3 * i + 3] = robot.jacobian_lwa(robot.frame_id(frame))[:3]
         return out
-
-    def point_jacobians(self, robot: G1WholeBodyModel) -> NDArray[np.float64]:
-        """The same stacked Jacobians from the points' own frames (Pinocchio's ``getFrameJacobian`` each; the
-        reference :meth:`jacobian` is tested against)."""
-        return np.vstack([robot.jacobian_lwa(robot.frame_id(frame))[:3] for frame in self.frames])
 
     def _cop_rows(self) -> NDArray[np.float64]:
         """Coefficients (n_cop_rows, n_points) of the centre-of-pressure rows above on the normal forces (each

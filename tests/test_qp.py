@@ -27,7 +27,7 @@ def standing(robot):
 def _check_physics(ctrl, sol, state):
     robot = ctrl.robot
     robot.update(state.q, state.v)
-    Jc = ctrl.contacts.point_jacobians(robot)
+    Jc = ctrl.contacts.jacobian(robot, np.zeros((3 * ctrl.contacts.n_points, robot.nv)))
     residual = robot.data.M @ sol.qdd + robot.data.nle - robot.S.T @ sol.tau - Jc.T @ sol.f_contacts.ravel()
     assert np.abs(residual).max() < 1e-6
     assert sol.eom_residual < 1e-6

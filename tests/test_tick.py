@@ -1,5 +1,5 @@
-"""The optimised control tick against straightforward references (Pinocchio only): contact Jacobians from the sole
-Jacobians, the QP assembly, the torques, the precomputed trajectory coefficients, the stage timer."""
+"""The optimised control tick against straightforward references (Pinocchio only): the QP assembly, the torques, the
+precomputed trajectory coefficients, the stage timer, the per-contact-mode statistics."""
 
 import dataclasses
 
@@ -7,25 +7,15 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from controllers.contacts import FootContacts
 from controllers.diagnostics import CONTACT_MODES, QPStats
 from controllers.solvers import ProxsuiteSolver, QPProblem
 from controllers.state import RobotState
 from controllers.timing import STAGES, StageTimer, summarize_stage_times
 from controllers.trajectory import QuinticSegment, SO3Path, so3_exp
 from controllers.wbc import WbcConfig, WholeBodyController
-from tests.conftest import random_state, standing_state
+from tests.conftest import standing_state
 
 MASKS = {"double": (True, True), "left": (True, False), "right": (False, True)}
-
-
-def test_contact_jacobians_from_the_soles_equal_the_points_own(robot):
-    rng = np.random.default_rng(3)
-    contacts = FootContacts()
-    for _ in range(10):
-        robot.update(*random_state(robot, rng))
-        out = contacts.jacobian(robot, np.zeros((3 * contacts.n_points, robot.nv)))
-        np.testing.assert_allclose(out, contacts.point_jacobians(robot), rtol=0, atol=1e-12)
 
 
 def _recorded_states(robot, n=6, seed=0):
@@ -38,12 +28,18 @@ def _recorded_states(robot, n=6, seed=0):
         yield q, rng.normal(0.0, 0.3, robot.nv)
 
 
+def _point_jacobians(robot, contacts):
+    """The contact points' linear Jacobians, each computed afresh by Pinocchio (no cache)."""
+    return np.vstack([pin.getFrameJacobian(robot.model, robot.data, robot.frame_id(f),
+                                           pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)[:3] for f in contacts.frames])
+
+
 def _reference_problem(ctrl, terms, mask) -> QPProblem:
     """The QP of controllers.qp assembled the plain way: point Jacobians frame by frame, dense formulas."""
     robot, contacts, cfg = ctrl.robot, ctrl.contacts, ctrl.qp.config
     nv, na, nc, nb = robot.nv, robot.na, contacts.n_points, robot.nv - robot.na
     M, h = robot.data.M.copy(), robot.data.nle.copy()
-    Jc = contacts.point_jacobians(robot)
+    Jc = _point_jacobians(robot, contacts)
     J = np.vstack([t.J for t in terms])
     W = np.diag(np.concatenate([t.weights for t in terms]))
     rhs = np.concatenate([t.rhs for t in terms])
@@ -108,8 +104,8 @@ def test_qp_assembly_and_torques_equal_the_straightforward_ones(robot, mode):
         raw = ProxsuiteSolver(ctrl.qp.n, ctrl.qp.n_eq, ctrl.qp.n_in).solve(ref, warm=False)
         assert raw.ok
         y = raw.x
-        tau_ref = np.hstack([robot.data.M[6:], -ctrl.contacts.point_jacobians(robot)[:, 6:].T]) @ y \
-            + robot.data.nle[6:]
+        Jc = _point_jacobians(robot, ctrl.contacts)
+        tau_ref = np.hstack([robot.data.M[6:], -Jc[:, 6:].T]) @ y + robot.data.nle[6:]
         np.testing.assert_allclose(sol.tau, np.clip(tau_ref, -robot.tau_max, robot.tau_max), atol=1e-4)
 
 

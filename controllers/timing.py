@@ -44,19 +44,20 @@ _clock = time.perf_counter
 
 class StageTimer:
     """Accumulates per-stage times of each physics step (see the module docstring). It keeps the rows of the last
-    ``capacity`` steps at least (older ones are dropped in halves: the memory stays bounded over long runs)."""
+    ``capacity`` steps (a ring buffer: the memory stays bounded over long runs; 32768 steps = 65 s at 2 ms)."""
 
-    def __init__(self, capacity: int = 1 << 17) -> None:
+    def __init__(self, capacity: int = 1 << 15) -> None:
         if capacity < 2:
             raise ValueError(f"StageTimer capacity must be >= 2, got {capacity}")
         self.capacity = capacity
+        self._buf = np.zeros((capacity, len(STAGES)))
         self._row = [0.0] * len(STAGES)
-        self._rows: list[list[float]] = []
+        self._n = 0  # rows closed since the last clear
 
     def clear(self) -> None:
         """Forget every row (a new episode)."""
         self._row = [0.0] * len(STAGES)
-        self._rows = []
+        self._n = 0
 
     def add(self, stage: int, t0: float) -> float:
         """Charge ``now - t0`` (s) to ``stage`` (an index into :data:`STAGES`); returns now."""
@@ -70,10 +71,9 @@ class StageTimer:
 
     def end_tick(self) -> None:
         """Close this physics step's row."""
-        self._rows.append(self._row)
+        self._buf[self._n % self.capacity] = self._row
         self._row = [0.0] * len(STAGES)
-        if len(self._rows) >= 2 * self.capacity:
-            del self._rows[: self.capacity]
+        self._n += 1
 
     def end_ticks(self, n: int, stage: int, t0: float) -> float:
         """``n`` physics steps run as one call since ``t0`` (``mj_step(nstep=n)``): each gets its share of the time
@@ -87,11 +87,17 @@ class StageTimer:
 
     @property
     def ticks(self) -> int:
-        return len(self._rows)
+        """Rows kept (at most ``capacity``)."""
+        return min(self._n, self.capacity)
 
     def times_ms(self) -> np.ndarray:
-        """(ticks, stages) ms."""
-        return np.asarray(self._rows, dtype=float).reshape(-1, len(STAGES)) * 1e3
+        """(ticks, stages) ms, oldest first."""
+        if self._n <= self.capacity:
+            rows = self._buf[: self._n]
+        else:
+            k = self._n % self.capacity
+            rows = np.concatenate([self._buf[k:], self._buf[:k]])
+        return rows * 1e3
 
     def summary(self) -> dict:
         """:func:`summarize_stage_times` of the recorded steps."""

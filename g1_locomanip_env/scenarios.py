@@ -129,6 +129,7 @@ def standing_setup(
     """A sim at the ``stand`` keyframe (the nominal scene, or ``scene``) and a controller holding it: CoM, feet and
     pelvis at their start, posture = the stand pose, both feet in contact."""
     sim = G1Sim(scene)
+    sim.yardstick_every = 500  # bare mj_step samples across the run (the JSON's bare_mj_step_ms)
     config = config or WbcConfig()
     config = replace(config, qp=replace(config.qp, solver=solver), dt=sim.timestep)
     controller = WholeBodyController(sim.robot, config)
@@ -469,6 +470,7 @@ def run_capstone(
     scene, _ = episode_scene(SceneConfig(), seed, randomization=None if nominal else SceneRandomization(),
                              object_mass_kg=object_mass)
     sim = G1Sim(scene)
+    sim.yardstick_every = 500  # bare mj_step samples across the run (the JSON's bare_mj_step_ms)
     expert = LocoManipExpert(sim, solver=solver)
     # multiples of 16: the video encoder takes them as they are
     recorder = _Recorder(sim, video, camera="capstone", size=(768, 576))

@@ -70,6 +70,10 @@ class G1Sim:
         self._revision: int | None = None
         #: Per-stage times of each physics step (cleared at reset).
         self.timer = StageTimer()
+        #: When set (> 0), every this many physics steps a few bare ``mj_step`` s are timed (see bare_step_ms).
+        self.yardstick_every = 0
+        self._bare_samples: list[float] = []
+        self._scratch: mujoco.MjData | None = None
         self._build(scene or SceneConfig())
         #: Episodes started (resets); a controller built for one episode can tell when another has begun.
         self.reset_count = 0
@@ -81,6 +85,7 @@ class G1Sim:
         self.scene = scene
         self.model, self.handles = build_model(scene, self.config)
         self.data = mujoco.MjData(self.model)
+        self._scratch = None
         self.bridge = MujocoPinocchioBridge(self.model)
         self._stand_key = self.model.key(STAND_KEY).id
         self._pelvis = self.model.body("pelvis").id
@@ -104,6 +109,7 @@ class G1Sim:
         self.believed_object_mass_kg = float(mass)
         self.robot.detach_payload()
         self.timer.clear()
+        self._bare_samples = []
         self._reset_data()
         self.reset_count += 1
 
@@ -130,19 +136,27 @@ class G1Sim:
         mujoco.mj_step(self.model, self.data, nstep=n)
         self._epoch += 1
         self.timer.end_ticks(n, PHYSICS, t0)
+        if self.yardstick_every and self._epoch % self.yardstick_every == 0:
+            self.sample_bare_step()
 
-    def bare_step_ms(self, n: int = 2000, block: int = 50) -> float:
-        """The cost of a bare ``mj_step`` of this scene at its present state (ms, median over blocks of ``block``
-        steps with the present ``ctrl``; each block starts again from the present state). Runs on a copy: the
-        simulation is not touched. The yardstick of the loop's overhead: all-in ms per physics step / this."""
-        scratch = mujoco.MjData(self.model)
-        per_step = []
-        for _ in range(max(n // block, 1)):
-            mujoco.mj_copyData(scratch, self.model, self.data)
-            t0 = time.perf_counter()
-            mujoco.mj_step(self.model, scratch, nstep=block)
-            per_step.append((time.perf_counter() - t0) / block)
-        return float(np.median(per_step) * 1e3)
+    def sample_bare_step(self, steps: int = 25) -> None:
+        """Time ``steps`` bare ``mj_step`` s of this scene from the present state (with the present ``ctrl``), on a
+        scratch copy (the simulation is not touched); the per-step time is kept for :meth:`bare_step_ms`."""
+        if self._scratch is None:
+            self._scratch = mujoco.MjData(self.model)
+        mujoco.mj_copyData(self._scratch, self.model, self.data)
+        t0 = time.perf_counter()
+        mujoco.mj_step(self.model, self._scratch, nstep=steps)
+        self._bare_samples.append((time.perf_counter() - t0) / steps)
+
+    def bare_step_ms(self, min_samples: int = 40) -> float:
+        """The cost of a bare ``mj_step`` of this scene (ms): the median of the samples taken during the episode
+        (:meth:`sample_bare_step`, every ``yardstick_every`` physics steps when that is set) and, if there are
+        fewer than ``min_samples``, of fresh ones taken now. The yardstick of the loop's overhead (all-in ms per
+        physics step / this), measured across the run so that the machine's own speed changes cancel out."""
+        while len(self._bare_samples) < min_samples:
+            self.sample_bare_step()
+        return float(np.median(self._bare_samples) * 1e3)
 
     def forward(self) -> None:
         """Recompute MuJoCo's derived quantities at the present ``qpos`` / ``qvel`` (after writing them)."""

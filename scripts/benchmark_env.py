@@ -41,12 +41,15 @@ def run_mode(mode: str, episodes: int, seed: int, max_steps: int | None) -> dict
     expert = make_policy(PolicySpec(kind="expert"))
     robot = env.unwrapped.robot
     passes0 = robot.update_count
-    runs, stage_ms = [], []
+    sim = env.unwrapped.sim
+    sim.yardstick_every = 500  # bare mj_step samples across each episode
+    runs, stage_ms, bare = [], [], []
     for i in range(episodes):
         runs.append(rollout(env, expert, seed + i, time_steps=True))
-        stage_ms.append(env.unwrapped.sim.timer.times_ms())  # (the timer restarts at each reset)
+        stage_ms.append(sim.timer.times_ms())  # (the timer and the samples restart at each reset)
+        bare.append(sim.bare_step_ms())
     passes = robot.update_count - passes0
-    bare_ms = env.unwrapped.sim.bare_step_ms()
+    bare_ms = float(np.median(bare))
     env.close()
     step_s = np.concatenate([r.step_times_s for r in runs])
     dt = env.unwrapped.control_dt

@@ -138,9 +138,11 @@ def test_stage_timer_rows_and_summary():
     assert timer.ticks == 3
     rows = timer.times_ms()
     assert rows.shape == (3, len(STAGES)) and rows[0, 1] == 500.0 and rows[1, -1] == rows[2, -1]
-    for _ in range(10):
+    for k in range(10):
+        timer.charge(0, float(k))
         timer.end_tick()
-    assert 4 <= timer.ticks < 8  # bounded memory
+    assert timer.ticks == 4  # the last four rows, oldest first (bounded memory)
+    np.testing.assert_array_equal(timer.times_ms()[:, 0], [6e3, 7e3, 8e3, 9e3])
     s = summarize_stage_times(rows)
     assert set(s) == {*STAGES, "total"}
     assert s["total"]["mean_ms"] == pytest.approx(rows.sum(axis=1).mean())

@@ -18,6 +18,7 @@ from g1_locomanip_env.sim import G1Sim
 
 __all__ = [
     "FootContactReading",
+    "feet_touching",
     "measure_fsm_inputs",
     "object_surface_force",
     "object_weight_n",
@@ -52,6 +53,26 @@ class FootContactReading:
         if self.zmp is None:
             return None
         return signed_distance(self.zmp, self.polygon)
+
+
+def feet_touching(sim: G1Sim) -> tuple[bool, bool]:
+    """``(left, right)``: which feet press on the floor now (a positive normal force at one of their contact
+    spheres). The same flags as :func:`read_foot_contacts`' ``feet_in_contact``, without the ZMP and the polygon."""
+    model, data, handles = sim.model, sim.data, sim.handles
+    if data.ncon == 0:
+        return False, False
+    foot_of = sim.foot_of_geom  # geom id -> 0 (left), 1 (right), -1
+    force = np.zeros(6)
+    touching = [False, False]
+    floor = handles.floor_geom
+    for i, (g1, g2) in enumerate(data.contact.geom.tolist()):
+        foot = foot_of[g2] if g1 == floor else foot_of[g1] if g2 == floor else -1
+        if foot < 0 or touching[foot]:
+            continue
+        mujoco.mj_contactForce(model, data, i, force)
+        if force[0] > 0:
+            touching[foot] = True
+    return touching[0], touching[1]
 
 
 def read_foot_contacts(sim: G1Sim) -> FootContactReading:

@@ -9,7 +9,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from controllers.expert import Phase
-from g1_locomanip_env.measure import read_foot_contacts
+from g1_locomanip_env.measure import feet_touching
 from g1_locomanip_env.sim import G1Sim
 from g1_locomanip_env.status import TaskStatus
 
@@ -66,7 +66,7 @@ def observe(sim: G1Sim, status: TaskStatus, phase: Phase, space: gym.spaces.Box)
     target = np.array([*scene.place_target_xy_m, scene.place_table.height_m])
     phase_onehot = np.zeros(len(Phase))
     phase_onehot[int(phase)] = 1.0
-    feet = read_foot_contacts(sim).feet_in_contact
+    feet = feet_touching(sim)
     parts = {
         "joint_pos": state.q[7:],
         "joint_vel": state.v[6:],

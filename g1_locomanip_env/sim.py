@@ -90,6 +90,11 @@ class G1Sim:
         self._stand_key = self.model.key(STAND_KEY).id
         self._pelvis = self.model.body("pelvis").id
         self._object_conaffinity = int(self.model.geom_conaffinity[self.handles.object_geom])
+        #: geom id -> the foot (0 left, 1 right) whose contact sphere it is, -1 for every other geom.
+        self.foot_of_geom = [-1] * self.model.ngeom
+        for foot, geoms in enumerate(self.handles.foot_geoms):
+            for g in geoms:
+                self.foot_of_geom[g] = foot
         #: The object's mass as the controllers know it (see reset).
         self.believed_object_mass_kg = float(scene.object_mass_kg)
 

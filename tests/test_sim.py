@@ -166,6 +166,25 @@ def test_stage_times_add_up_to_the_tick(sim):
     assert sim.timer.ticks == 0
 
 
+def test_feet_touching_agrees_with_the_full_contact_reading(sim):
+    """The observation's cheap foot-contact flags are read_foot_contacts' own, in double and single support."""
+    from g1_locomanip_env.expert import LocoManipExpert
+    from g1_locomanip_env.measure import feet_touching, read_foot_contacts
+
+    sim.reset()
+    expert = LocoManipExpert(sim)
+    seen = set()
+    for k in range(2500):  # (the first step lifts off after 2 s)
+        expert.tick()
+        sim.step_physics()
+        if k % 10 == 0:
+            flags = feet_touching(sim)
+            assert flags == tuple(read_foot_contacts(sim).feet_in_contact), k
+            seen.add(flags)
+    assert {(True, True), (True, False), (False, True)} <= seen
+    sim.reset()
+
+
 def test_instability_is_detected():
     sim = G1Sim()
     sim.data.qvel[:] = 1e12  # MuJoCo's acceleration blows up and it resets itself, with a warning

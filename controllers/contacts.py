@@ -34,7 +34,6 @@ from controllers.robot_model import G1WholeBodyModel
 __all__ = ["ContactConfig", "FootContacts"]
 
 
-
 @dataclass(frozen=True, kw_only=True)
 class ContactConfig:
     """Friction coefficient the QP assumes (keep it below the simulated one), pyramid faces, normal-force bounds."""

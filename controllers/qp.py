@@ -169,6 +169,7 @@ class WholeBodyQP:
 
         self.solver = make_solver(self.config.solver, self.n, self.n_eq, self.n_in)
         self._last_tau = np.zeros(na)
+        self._tau = np.zeros(na)  # the torques of the last solution the check accepted
         self._last_mask: NDArray[np.bool_] | None = None
         #: Charged with the build, solve and check stages when set (the controller's ``attach_timer``).
         self.timer: StageTimer | None = None

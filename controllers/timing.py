@@ -25,8 +25,8 @@ __all__ = ["STAGES", "StageTimer", "format_stage_table", "summarize_stage_times"
 STAGES: tuple[str, ...] = (
     "state_read",  # MuJoCo -> RobotState (bridge)
     "model_update",  # one Pinocchio pass (kinematics, Jacobians, M, h, CoM)
-    "measure",  # what the state machine needs, and the task status
-    "state_machine",  # transition checks and the command
+    "measure",  # what the expert's state machine needs (at its check rate)
+    "state_machine",  # transition checks and the command (the task/torque layers' monitor: with its measurements)
     "references",  # gait sample, hand/CoM/posture references, the grasp
     "tasks",  # task rows (J, rhs, weights)
     "qp_build",  # H, g, A, b, C, bounds

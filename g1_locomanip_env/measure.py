@@ -78,7 +78,7 @@ def feet_touching(sim: G1Sim) -> tuple[bool, bool]:
 def read_foot_contacts(sim: G1Sim) -> FootContactReading:
     """The feet's contacts with the floor now, from MuJoCo's contact forces."""
     model, data, handles = sim.model, sim.data, sim.handles
-    foot_of = {g: i for i, geoms in enumerate(handles.foot_geoms) for g in geoms}
+    foot_of = sim.foot_of_geom  # geom id -> 0 (left), 1 (right), -1
     force = np.zeros(6)
     total, moment = 0.0, np.zeros(2)
     touching = [False, False]
@@ -86,7 +86,7 @@ def read_foot_contacts(sim: G1Sim) -> FootContactReading:
     for i in range(data.ncon):
         c = data.contact[i]
         g = c.geom2 if c.geom1 == handles.floor_geom else c.geom1 if c.geom2 == handles.floor_geom else None
-        if g is None or g not in foot_of:
+        if g is None or foot_of[g] < 0:
             continue
         mujoco.mj_contactForce(model, data, i, force)
         fn = force[0]  # normal component (contact frame x = normal, world z for the floor plane)

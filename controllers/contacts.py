@@ -28,7 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from controllers.robot_description import FEET, contact_frame_names, foot_contact_points
+from controllers.robot_description import FEET, contact_frame_names, foot_contact_points, sole_frame_name
 from controllers.robot_model import G1WholeBodyModel
 
 __all__ = ["ContactConfig", "FootContacts"]
@@ -64,6 +64,8 @@ class FootContacts:
     def __init__(self, config: ContactConfig | None = None) -> None:
         self.config = config or ContactConfig()
         self.frames: tuple[str, ...] = tuple(name for foot in FEET for name in contact_frame_names(foot))
+        #: Each foot's sole frame (the frame of its foot task), in ``FEET`` order.
+        self.sole_frames: tuple[str, ...] = tuple(sole_frame_name(foot) for foot in FEET)
         self.n_points = len(self.frames)
         self.points_per_foot = self.n_points // len(FEET)
         n = self.config.n_faces
@@ -95,6 +97,20 @@ class FootContacts:
         for i, frame in enumerate(self.frames):
             out[3 * i : 3 * i + 3] = robot.jacobian_lwa(robot.frame_id(frame))[:3]
         return out
+
+    def sole_lever_arms(self, robot: G1WholeBodyModel) -> NDArray[np.float64]:
+        """(n_points, 3): each point's position in its foot's sole frame. Constant (each point and its sole frame are
+        fixed to the same link); a point's Jacobian is then ``J_lin - [R r]x J_ang`` of its sole's Jacobian (the
+        compiled QP core builds them so)."""
+        model, arms = robot.model, []
+        for foot, sole in zip(FEET, self.sole_frames, strict=True):
+            sole_frame = model.frames[robot.frame_id(sole)]
+            for name in contact_frame_names(foot):
+                point = model.frames[robot.frame_id(name)]
+                if point.parentJoint != sole_frame.parentJoint:
+                    raise ValueError(f"contact frame {name!r} and sole frame {sole!r} are on different joints")
+                arms.append((sole_frame.placement.inverse() * point.placement).translation)
+        return np.array(arms)
 
     def _cop_rows(self) -> NDArray[np.float64]:
         """Coefficients (n_cop_rows, n_points) of the centre-of-pressure rows above on the normal forces (each

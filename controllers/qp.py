@@ -24,6 +24,12 @@ Failure handling (the ``fallback`` field of :class:`WbcSolution`), level by leve
    limits, from a cold start;
 3. only if that fails as well is the last good torque command held (``"hold_last_tau"``; zero torque before any
    good solve), for that tick. The torques sent are always finite and inside the limits.
+
+Two implementations of build, solve and check (``QPConfig.core``): ``"compiled"``, the C++ extension
+``controllers._wbc_qp`` (``controllers/_core/wbc_qp.cpp``: Eigen and proxsuite's C++ API, one call per attempt),
+the default with proxsuite; and ``"python"``, numpy and the backend's Python bindings, the reference the compiled
+core is tested equal to (same QP data to 1e-12, same torques to the solver's tolerance) and the path of the OSQP
+backend. The fallback levels above are this module's, for both.
 """
 
 from __future__ import annotations
@@ -38,14 +44,17 @@ from numpy.typing import NDArray
 
 from controllers.contacts import FootContacts
 from controllers.robot_model import G1WholeBodyModel
-from controllers.solvers import SOLVERS, QPProblem, make_solver
+from controllers.solvers import SOLVERS, ProxsuiteSettings, QPProblem, RawSolution, make_solver
 from controllers.tasks.base import TaskTerm
 from controllers.timing import QP_BUILD, QP_CHECK, QP_SOLVE, StageTimer
 
-__all__ = ["FALLBACKS", "QPConfig", "WbcSolution", "WholeBodyQP"]
+__all__ = ["CORES", "FALLBACKS", "Attempt", "QPConfig", "WbcSolution", "WholeBodyQP"]
 
 #: The fallback levels, in the order they are tried after the warm-started solve (module docstring).
 FALLBACKS: tuple[str, ...] = ("cold_resolve", "balance_only", "hold_last_tau")
+
+#: Implementations of build, solve and check (module docstring); "auto": compiled with proxsuite, else python.
+CORES: tuple[str, ...] = ("auto", "compiled", "python")
 
 _INF = 1e20  # proxsuite and OSQP treat |bound| >= 1e20 as infinite
 
@@ -55,6 +64,7 @@ class QPConfig:
     """Regularisation, acceleration bounds, joint-limit avoidance, solver and acceptance tolerances."""
 
     solver: str = "proxsuite"
+    core: str = "auto"  # see CORES
     reg_qdd: float = 1e-6
     reg_tau: float = 1e-4
     reg_f: float = 1e-4
@@ -68,6 +78,11 @@ class QPConfig:
     def __post_init__(self) -> None:
         if self.solver not in SOLVERS:
             raise ValueError(f"QPConfig.solver must be one of {list(SOLVERS)}, got {self.solver!r}")
+        if self.core not in CORES:
+            raise ValueError(f"QPConfig.core must be one of {list(CORES)}, got {self.core!r}")
+        if self.core == "compiled" and self.solver != "proxsuite":
+            raise ValueError(f"QPConfig.core 'compiled' runs proxsuite only; with solver {self.solver!r} use core "
+                             "'python' or 'auto'")
         for name in (
             "reg_qdd",
             "reg_tau",
@@ -105,6 +120,22 @@ class WbcSolution:
     def failed(self) -> bool:
         """The warm-started solve did not give an acceptable solution this tick."""
         return self.fallback is not None
+
+
+@dataclass(frozen=True, slots=True)
+class Attempt:
+    """One solve of the QP, checked (the compiled core returns its own type with these fields)."""
+
+    accepted: bool
+    status: str
+    iterations: int
+    solve_s: float  # the backend's update and solve
+    eom_residual: float = math.nan  # of the accepted solution, else NaN
+    friction_violation: float = 0.0  # N (accepted solutions)
+    torque_violation: float = 0.0  # N m, before clipping (accepted solutions)
+    qdd: NDArray[np.float64] | None = None  # (nv,) accepted solutions
+    tau: NDArray[np.float64] | None = None  # (na,) clipped to the limits
+    f: NDArray[np.float64] | None = None  # (nc, 3)
 
 
 class WholeBodyQP:
@@ -167,9 +198,15 @@ class WholeBodyQP:
         self._limit_hi = 2.0 * (robot.q_upper - self.config.limit_margin_rad) / T**2
         self._limit_lo = 2.0 * (robot.q_lower + self.config.limit_margin_rad) / T**2
 
-        self.solver = make_solver(self.config.solver, self.n, self.n_eq, self.n_in)
+        cfg = self.config
+        #: "compiled" or "python" (QPConfig.core resolved).
+        self.core = "compiled" if cfg.core == "compiled" or (cfg.core == "auto" and cfg.solver == "proxsuite") \
+            else "python"
+        #: The backend's Python interface (the python core only).
+        self.solver = make_solver(cfg.solver, self.n, self.n_eq, self.n_in) if self.core == "python" else None
+        #: Builds, solves and checks one attempt at a time (``build``, ``solve(warm) -> Attempt``, ``reset``).
+        self.impl = _CompiledCore(self) if self.core == "compiled" else _PythonCore(self)
         self._last_tau = np.zeros(na)
-        self._tau = np.zeros(na)  # the torques of the last solution the check accepted
         self._last_mask: NDArray[np.bool_] | None = None
         #: Charged with the build, solve and check stages when set (the controller's ``attach_timer``).
         self.timer: StageTimer | None = None
@@ -250,46 +287,36 @@ class WholeBodyQP:
         """Build, solve warm, check, and fall back if needed: cold re-solve, then the balance-only QP of
         ``balance_terms()`` (when given), then hold the last torques."""
         t_build = time.perf_counter()
+        impl = self.impl
         mask = np.asarray(contact_mask, dtype=bool)
-        problem = self.build(terms, mask)
+        impl.build(terms, mask)
         # A contact switch changes which bounds are active: start that tick from scratch (by design, not a
         # failure); a warm start from the other contact set misleads proxsuite's infeasibility detection.
         warm = mask is self._last_mask or (self._last_mask is not None and np.array_equal(mask, self._last_mask))
         self._last_mask = mask if not mask.flags.writeable else mask.copy()
         t0 = time.perf_counter()
-        raw = self.solver.solve(problem, warm=warm)
-        t1 = time.perf_counter()
-        solve_ms = (t1 - t0) * 1e3
-        status, iterations = raw.status, raw.iterations
+        attempt = impl.solve(warm)
+        solve_s, iterations, status = attempt.solve_s, attempt.iterations, attempt.status
         fallback = None
-        eom = self._residual_if_acceptable(problem, raw)
-        if eom is None:
+        if not attempt.accepted:
             fallback = "cold_resolve"
-            t0 = time.perf_counter()
-            self.solver.reset()  # a fresh workspace: the failed solve may have left it in a bad state
-            raw = self.solver.solve(problem, warm=False)
-            solve_ms += (time.perf_counter() - t0) * 1e3
-            iterations += raw.iterations
-            eom = self._residual_if_acceptable(problem, raw)
-            if eom is None and balance_terms is not None:
+            impl.reset()  # a fresh workspace: the failed solve may have left it in a bad state
+            attempt = impl.solve(False)
+            solve_s += attempt.solve_s
+            iterations += attempt.iterations
+            if not attempt.accepted and balance_terms is not None:
                 fallback = "balance_only"
-                problem = self.build(balance_terms(), mask)
-                t0 = time.perf_counter()
-                self.solver.reset()
-                raw = self.solver.solve(problem, warm=False)
-                solve_ms += (time.perf_counter() - t0) * 1e3
-                iterations += raw.iterations
-                eom = self._residual_if_acceptable(problem, raw)
-            if eom is not None:
-                status = raw.status
-        ok = eom is not None
-        if ok:
-            x = raw.x
-            qdd, f = x[: self.nv], x[self._f].reshape(self.nc, 3)
-            tau = self._tau  # the accepted solution's, from the check
-            torque_violation = float(np.max(np.abs(tau) - self.robot.tau_max, initial=0.0))
-            friction = self.contacts.friction_violation(f, mask)
-            tau_cmd = np.clip(tau, -self.robot.tau_max, self.robot.tau_max)
+                impl.build(balance_terms(), mask)
+                impl.reset()
+                attempt = impl.solve(False)
+                solve_s += attempt.solve_s
+                iterations += attempt.iterations
+            if attempt.accepted:
+                status = attempt.status
+        if attempt.accepted:
+            qdd, f, tau_cmd = attempt.qdd, attempt.f, attempt.tau
+            eom, torque_violation = attempt.eom_residual, attempt.torque_violation
+            friction = attempt.friction_violation
             self._last_tau = tau_cmd
         else:
             fallback = "hold_last_tau"
@@ -297,7 +324,6 @@ class WholeBodyQP:
             tau_cmd = self._last_tau.copy()
             eom, torque_violation, friction = math.nan, 0.0, 0.0
         if self.timer is not None:
-            solve_s = solve_ms * 1e-3
             self.timer.charge(QP_BUILD, t0 - t_build)
             self.timer.charge(QP_SOLVE, solve_s)
             self.timer.charge(QP_CHECK, time.perf_counter() - t0 - solve_s)
@@ -305,7 +331,7 @@ class WholeBodyQP:
             qdd=qdd,
             tau=tau_cmd,
             f_contacts=f,
-            solve_time_ms=solve_ms,
+            solve_time_ms=solve_s * 1e3,
             iterations=iterations,
             status=status,
             eom_residual=eom,
@@ -319,29 +345,101 @@ class WholeBodyQP:
         """tau from the actuated rows of the EoM: M_a qdd + h_a - Jc_a^T f."""
         return self._E @ y + self.robot.data.nle[self.n_eq :]
 
-    def _residual_if_acceptable(self, problem: QPProblem, raw) -> float | None:
-        """The EoM residual (inf-norm, of the full equation on [qdd; tau; f]) if the solution is acceptable, else
-        None: the backend says solved, all values finite, no runaway acceleration, EoM residual and every bound
-        within tolerance."""
+    def check(self, problem: QPProblem, raw: RawSolution, solve_s: float) -> Attempt:
+        """The backend's answer, checked: accepted if the backend says solved, all values are finite, no
+        acceleration runs away, and the EoM residual (inf-norm, of the full equation on [qdd; tau; f]) and every
+        bound are within tolerance; then its torques clipped to the limits (and by how much they were outside),
+        and the forces' violation of the true friction cone."""
         cfg, x = self.config, raw.x
+        rejected = Attempt(False, raw.status, raw.iterations, solve_s)
         if not raw.ok or x is None or not np.isfinite(x).all() or np.abs(x[: self.nv]).max() > cfg.qdd_runaway:
-            return None
+            return rejected
         robot = self.robot
         qdd, f = x[: self.nv], x[self._f]
-        self._tau = tau = self._torques(x)
+        tau = self._torques(x)
         residual = robot.data.M @ qdd + robot.data.nle - self._Jc.T @ f
         residual[self.n_eq :] -= tau
         eom = float(np.abs(residual).max())
         if eom > cfg.eom_tol:
-            return None
+            return rejected
         Cx = problem.C @ x
         tol = cfg.bound_tol
         inside = (Cx <= problem.u + tol).all() and (Cx >= problem.l - tol).all() and \
             (x <= problem.u_box + tol).all() and (x >= problem.l_box - tol).all()
-        return eom if inside else None
+        if not inside:
+            return rejected
+        f = f.reshape(self.nc, 3)
+        return Attempt(
+            True, raw.status, raw.iterations, solve_s, eom,
+            friction_violation=self.contacts.friction_violation(f, self._last_built_mask),
+            torque_violation=float(np.max(np.abs(tau) - robot.tau_max, initial=0.0)),
+            qdd=qdd, tau=np.clip(tau, -robot.tau_max, robot.tau_max), f=f,
+        )
 
     def reset(self) -> None:
         """Forget the warm start and the last good torques (start of an episode)."""
-        self.solver.reset()
+        self.impl.reset()
         self._last_tau = np.zeros(self.na)
         self._last_mask = None
+
+
+class _PythonCore:
+    """One attempt at a time with numpy and the backend's Python bindings: the reference implementation."""
+
+    def __init__(self, qp: WholeBodyQP) -> None:
+        self.qp = qp
+        self.problem: QPProblem | None = None
+
+    def build(self, terms: list[TaskTerm], mask: NDArray[np.bool_]) -> None:
+        self.problem = self.qp.build(terms, mask)
+
+    def solve(self, warm: bool) -> Attempt:
+        t0 = time.perf_counter()
+        raw = self.qp.solver.solve(self.problem, warm=warm)
+        return self.qp.check(self.problem, raw, time.perf_counter() - t0)
+
+    def reset(self) -> None:
+        self.qp.solver.reset()
+
+
+class _CompiledCore:
+    """One attempt at a time in the C++ core ``controllers._wbc_qp`` (``controllers/_core/wbc_qp.cpp``): the same
+    build, proxsuite's C++ API with :class:`ProxsuiteSettings`, the same check. The contact points' Jacobians are
+    formed there from the soles' (shared with the foot tasks) and the points' lever arms."""
+
+    def __init__(self, qp: WholeBodyQP) -> None:
+        try:
+            from controllers import _wbc_qp
+        except ImportError as err:
+            raise ImportError(
+                "the compiled QP core controllers._wbc_qp is not built (`pip install -e .` compiles it from "
+                "controllers/_core/wbc_qp.cpp); reinstall the package, or choose QPConfig(core='python')"
+            ) from err
+        robot, contacts, cfg, settings = qp.robot, qp.contacts, qp.config, ProxsuiteSettings()
+        ccfg = contacts.config
+        self.robot = robot
+        self.core = _wbc_qp.WbcQPCore(
+            nv=robot.nv, na=robot.na, pyramid=contacts.pyramid, cop_rows=contacts.cop_rows,
+            points_per_foot=contacts.points_per_foot, lever_arms=contacts.sole_lever_arms(robot),
+            tau_max=robot.tau_max, q_lower=robot.q_lower, q_upper=robot.q_upper, mu=ccfg.mu, fz_min=ccfg.fz_min_n,
+            fz_max=ccfg.fz_max_n, reg_qdd=cfg.reg_qdd, reg_tau=cfg.reg_tau, reg_f=cfg.reg_f, qdd_max=cfg.qdd_max,
+            limit_horizon_s=cfg.limit_horizon_s, limit_margin_rad=cfg.limit_margin_rad, eom_tol=cfg.eom_tol,
+            bound_tol=cfg.bound_tol, qdd_runaway=cfg.qdd_runaway, eps_abs=settings.eps_abs,
+            eps_primal_inf=settings.eps_primal_inf, max_iter=settings.max_iter, mu_in=settings.mu_in,
+            mu_eq=settings.mu_eq, rho=settings.rho,
+        )
+        self._soles = tuple(robot.frame_id(name) for name in contacts.sole_frames)
+        self.solve, self.reset = self.core.solve, self.core.reset
+
+    def build(self, terms: list[TaskTerm], mask: NDArray[np.bool_]) -> None:
+        robot, (left, right) = self.robot, self._soles
+        self.core.build(
+            robot.data.M, robot.data.nle, robot.jacobian_lwa(left), robot.placement(left).rotation,
+            robot.jacobian_lwa(right), robot.placement(right).rotation, np.vstack([t.J for t in terms]),
+            np.concatenate([t.weights for t in terms]), np.concatenate([t.rhs for t in terms]), robot.q[7:],
+            robot.v[6:], mask,
+        )
+
+    def problem(self) -> QPProblem:
+        """The last build's QP data (copies)."""
+        return QPProblem(*self.core.problem())

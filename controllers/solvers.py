@@ -14,8 +14,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["SOLVERS", "OsqpSolver", "ProxsuiteSetup", "ProxsuiteSolver", "QPProblem", "RawSolution", "make_solver",
-           "setup_proxsuite"]
+__all__ = ["SOLVERS", "OsqpSolver", "ProxsuiteSettings", "ProxsuiteSetup", "ProxsuiteSolver", "QPProblem",
+           "RawSolution", "make_solver", "setup_proxsuite"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -118,30 +118,43 @@ def setup_proxsuite() -> ProxsuiteSetup:
     return ProxsuiteSetup(proxsuite, baseline, _single_threaded_openmp(proxsuite.proxqp))
 
 
+@dataclass(frozen=True, kw_only=True)
+class ProxsuiteSettings:
+    """ProxQP's settings for the whole-body QP, shared by :class:`ProxsuiteSolver` and the compiled core
+    (``controllers/_core/wbc_qp.cpp``)."""
+
+    #: 1e-7 N (or m/s^2): ten times inside the controller's acceptance tolerance on the EoM residual.
+    eps_abs: float = 1e-7
+    #: The default 1e-4 lets warm-started solves call feasible walking QPs primal infeasible (20-55 per 2 m walk;
+    #: the cold re-solve of the same QP then succeeds); 1e-8 still let 0-1 through, 1e-12 none measured.
+    eps_primal_inf: float = 1e-12
+    max_iter: int = 100
+    #: Warm starts reuse x, y, z but restart the augmented-Lagrangian penalties from these values: left to
+    #: themselves they keep shrinking from tick to tick down to mu_min (1e-8 / 1e-9), where a warm solve after a fast
+    #: change of the QP ran into max_iter (2-3 times per walk, up to 900 iterations); restarted, the worst walking
+    #: tick needs ~40.
+    mu_in: float = 1e-2
+    mu_eq: float = 1e-3
+    #: The proximal weight (default 1e-6): with 1e-7 walking QPs take 2.7 warm iterations instead of 3.7.
+    rho: float = 1e-7
+
+
 class ProxsuiteSolver:
     """proxsuite ProxQP, dense backend with box constraints: ``init`` once, then ``update`` + ``solve``
     warm-started every tick."""
 
     name = "proxsuite"
 
-    def __init__(self, n: int, n_eq: int, n_in: int, *, eps_abs: float = 1e-7, eps_primal_inf: float = 1e-12,
-                 max_iter: int = 100, mu_in: float = 1e-2, mu_eq: float = 1e-3, rho: float = 1e-7) -> None:
+    def __init__(self, n: int, n_eq: int, n_in: int, settings: ProxsuiteSettings | None = None) -> None:
         #: The build and thread count chosen for reproducible solves (see setup_proxsuite).
         self.setup = setup_proxsuite()
         self.reproducible = self.setup.reproducible
         self._proxqp = self.setup.module.proxqp
         self.n, self.n_eq, self.n_in = n, n_eq, n_in
-        # eps_abs 1e-7 N (or m/s^2): ten times inside the controller's acceptance tolerance on the EoM residual;
-        # with the proximal weight rho 1e-7 (default 1e-6) walking QPs take 2.7 warm iterations instead of 3.7.
-        self.eps_abs, self.max_iter, self.rho = eps_abs, max_iter, rho
-        # Warm starts reuse x, y, z but restart the augmented-Lagrangian penalties from these values: left to
-        # themselves they keep shrinking from tick to tick down to mu_min (1e-8 / 1e-9), where a warm solve after
-        # a fast change of the QP ran into max_iter (2-3 times per walk, up to 900 iterations); restarted, the
-        # worst walking tick needs ~40.
-        self.mu_in, self.mu_eq = mu_in, mu_eq
-        # The default 1e-4 lets warm-started solves call feasible walking QPs primal infeasible (20-55 per 2 m
-        # walk; the cold re-solve of the same QP then succeeds); 1e-8 still let 0-1 through, 1e-12 none measured.
-        self.eps_primal_inf = eps_primal_inf
+        self.settings = settings = settings or ProxsuiteSettings()
+        self.eps_abs, self.max_iter, self.rho = settings.eps_abs, settings.max_iter, settings.rho
+        self.mu_in, self.mu_eq = settings.mu_in, settings.mu_eq
+        self.eps_primal_inf = settings.eps_primal_inf
         self._qp = None
         self._solved = self._proxqp.QPSolverOutput.PROXQP_SOLVED
         self._warm = self._proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT

@@ -123,15 +123,18 @@ def open_floor_scene(distance_m: float = 50.0) -> SceneConfig:
 def standing_setup(
     *,
     solver: str = "proxsuite",
+    core: str | None = None,
     config: WbcConfig | None = None,
     scene: SceneConfig | None = None,
 ) -> tuple[G1Sim, WholeBodyController, WbcLoop]:
     """A sim at the ``stand`` keyframe (the nominal scene, or ``scene``) and a controller holding it: CoM, feet and
-    pelvis at their start, posture = the stand pose, both feet in contact."""
+    pelvis at their start, posture = the stand pose, both feet in contact. ``core``: the QP's implementation
+    (``QPConfig.core``; None: the config's)."""
     sim = G1Sim(scene)
     sim.yardstick_every = 500  # bare mj_step samples across the run (the JSON's bare_mj_step_ms)
     config = config or WbcConfig()
-    config = replace(config, qp=replace(config.qp, solver=solver), dt=sim.timestep)
+    qp = replace(config.qp, solver=solver) if core is None else replace(config.qp, solver=solver, core=core)
+    config = replace(config, qp=qp, dt=sim.timestep)
     controller = WholeBodyController(sim.robot, config)
     controller.hold_current(sim.read_state())
     return sim, controller, WbcLoop(sim, controller)
@@ -261,6 +264,7 @@ def run_reach(
     target_offset: ArrayLike = (0.0, 0.0, 0.0),
     seed: int = 0,
     solver: str = "proxsuite",
+    core: str | None = None,
     seconds: float = 4.0,
     reach_seconds: float = 1.5,
     start_s: float = 0.0,
@@ -289,7 +293,7 @@ def run_reach(
             f"need seconds > start_s + reach_seconds, start_s >= 0, reach_seconds > 0; got {seconds}, "
             f"{start_s}, {reach_seconds}"
         )
-    sim, controller, loop = standing_setup(solver=solver)
+    sim, controller, loop = standing_setup(solver=solver, core=core)
     recorder = _Recorder(sim, video)
     task = controller.hands[f"{hand}_rubber_hand"]
     controller.set_hand_active(task.frame, True)

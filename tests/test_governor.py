@@ -12,7 +12,7 @@ from controllers.gait import Pose2D
 from controllers.gait.footsteps import step_admissible
 from controllers.gait.support import convex_hull, signed_distance
 from controllers.robot_description import FEET, contact_frame_names
-from controllers.solvers import RawSolution
+from controllers.qp import Attempt
 from g1_locomanip_env import G1LocoManipEnv, GovernorConfig
 from g1_locomanip_env.governor import (
     CriticallyDamped,
@@ -159,18 +159,21 @@ def test_governor_config_is_validated():
 
 # ---------------------------------------------------------------------- closed loop
 class _FullQPFails:
-    """The whole-body QP's warm and cold solves fail (as a bad warm start and a workspace in a bad state would);
-    the balance-only QP (the third attempt of a tick) is solved for real."""
+    """The whole-body QP's warm and cold attempts are rejected (as a bad warm start and a workspace in a bad state
+    would be); the balance-only QP (the third attempt of a tick) is solved for real."""
 
     def __init__(self, inner):
         self.inner, self.calls = inner, 0
 
-    def solve(self, problem, *, warm=True):
+    def build(self, terms, mask):
+        self.inner.build(terms, mask)
+
+    def solve(self, warm):
         self.calls += 1
-        raw = self.inner.solve(problem, warm=warm)
+        attempt = self.inner.solve(warm)
         if self.calls % 3 != 0:
-            return RawSolution(x=None, ok=False, status="PROXQP_MAX_ITER_REACHED", iterations=100)
-        return raw
+            return Attempt(False, "PROXQP_MAX_ITER_REACHED", 100, attempt.solve_s)
+        return attempt
 
     def reset(self):
         self.inner.reset()
@@ -181,7 +184,7 @@ def test_balance_only_fallback_keeps_the_robot_standing():
     com0 = controller.com.position_ref.copy()
     controller.set_hand_active("left_rubber_hand", True)  # a reaching hand: the fallback drops it
     controller.hands["left_rubber_hand"].set_offset(np.array([0.2, 0.0, 0.2]))
-    controller.qp.solver = _FullQPFails(controller.qp.solver)
+    controller.qp.impl = _FullQPFails(controller.qp.impl)
     for _ in range(1000):  # 2 s, every tick answered by the balance-only QP
         loop.step()
     stats = loop.stats

@@ -7,19 +7,20 @@ import numpy as np
 import pytest
 
 from controllers.contacts import ContactConfig, FootContacts
-from controllers.qp import QPConfig
+from controllers.qp import Attempt, QPConfig
 from controllers.solvers import RawSolution
 from controllers.state import RobotState
 from controllers.wbc import WbcConfig, WholeBodyController
 from tests.conftest import standing_state
 
 
-@pytest.fixture()
-def standing(robot):
-    """Controller holding the nominal standing configuration at rest (Pinocchio only, no simulator)."""
+@pytest.fixture(params=["compiled", "python"])
+def standing(robot, request):
+    """Controller holding the nominal standing configuration at rest (Pinocchio only, no simulator), with each
+    implementation of the QP (``QPConfig.core``)."""
     q, v = standing_state(robot)
     state = RobotState(q=q, v=v)
-    ctrl = WholeBodyController(robot, WbcConfig())
+    ctrl = WholeBodyController(robot, WbcConfig(qp=QPConfig(core=request.param)))
     ctrl.hold_current(state)
     return ctrl, state
 
@@ -124,40 +125,76 @@ def test_osqp_agrees_with_proxsuite(standing):
     np.testing.assert_allclose(sol_osqp.f_contacts, sol_prox.f_contacts, atol=1e-2)
 
 
-class _FailingSolver:
-    """Wraps a real backend; the first ``fail_warm`` warm and ``fail_cold`` cold solves report failure."""
+class _FailingAttempts:
+    """Wraps a QP's attempts (either core); the first ``fail_warm`` warm and ``fail_cold`` cold ones are rejected."""
 
-    def __init__(self, inner, *, fail_warm=0, fail_cold=0, nan=False):
-        self.inner, self.fail_warm, self.fail_cold, self.nan = inner, fail_warm, fail_cold, nan
+    def __init__(self, inner, *, fail_warm=0, fail_cold=0):
+        self.inner, self.fail_warm, self.fail_cold = inner, fail_warm, fail_cold
         self.calls = []
 
-    def solve(self, problem, *, warm=True):
+    def build(self, terms, mask):
+        self.inner.build(terms, mask)
+
+    def solve(self, warm):
         self.calls.append(warm)
-        raw = self.inner.solve(problem, warm=warm)
+        attempt = self.inner.solve(warm)
         if warm and self.fail_warm > 0:
             self.fail_warm -= 1
-            if self.nan:  # the backend says solved, but the numbers are garbage
-                return RawSolution(x=np.full_like(raw.x, np.nan), ok=True, status=raw.status, iterations=1)
-            return RawSolution(x=raw.x, ok=False, status="PROXQP_PRIMAL_INFEASIBLE", iterations=raw.iterations)
+            return Attempt(False, "PROXQP_PRIMAL_INFEASIBLE", attempt.iterations, attempt.solve_s)
         if not warm and self.fail_cold > 0:
             self.fail_cold -= 1
-            return RawSolution(x=None, ok=False, status="PROXQP_MAX_ITER_REACHED", iterations=200)
-        return raw
+            return Attempt(False, "PROXQP_MAX_ITER_REACHED", 200, attempt.solve_s)
+        return attempt
 
     def reset(self):
         self.inner.reset()
 
 
-@pytest.mark.parametrize("nan", [False, True])
-def test_failed_warm_solve_falls_back_to_cold_resolve(standing, nan):
+def test_failed_warm_solve_falls_back_to_cold_resolve(standing):
     ctrl, state = standing
     good = ctrl.compute(state)
-    ctrl.qp.solver = _FailingSolver(ctrl.qp.solver, fail_warm=1, nan=nan)
+    ctrl.qp.impl = _FailingAttempts(ctrl.qp.impl, fail_warm=1)
     sol = ctrl.compute(state)
     assert sol.fallback == "cold_resolve" and sol.failed
-    assert ctrl.qp.solver.calls == [True, False]
+    assert ctrl.qp.impl.calls == [True, False]
     np.testing.assert_allclose(sol.tau, good.tau, atol=1e-6)
     _check_physics(ctrl, sol, state)
+
+
+@pytest.mark.parametrize("garbage", ["nan", "not_solved", "runaway"])
+def test_the_check_rejects_what_the_backend_should_not_have_answered(robot, garbage):
+    """The Python core's check of a backend's answer: NaN values reported as solved, a status other than solved,
+    a runaway acceleration (the compiled core's check is tested through tolerances below)."""
+    q, v = standing_state(robot)
+    ctrl = WholeBodyController(robot, WbcConfig(qp=QPConfig(core="python")))
+    ctrl.hold_current(RobotState(q=q, v=v))
+    robot.update(q, v)
+    terms = [t.compute(robot) for t in ctrl.tasks.values() if t.enabled]
+    problem = ctrl.qp.build(terms, ctrl.contacts.point_mask(ctrl.stance))
+    raw = ctrl.qp.solver.solve(problem, warm=False)
+    assert ctrl.qp.check(problem, raw, 0.0).accepted
+    x = {"nan": np.full_like(raw.x, np.nan), "not_solved": raw.x, "runaway": raw.x + 2e4}[garbage]
+    bad = RawSolution(x=x, ok=garbage != "not_solved", status=raw.status, iterations=raw.iterations)
+    assert not ctrl.qp.check(problem, bad, 0.0).accepted
+
+
+@pytest.mark.parametrize("core", ["compiled", "python"])
+@pytest.mark.parametrize("tolerance", [{"eom_tol": 1e-300}, {"qdd_runaway": 1e-12}])
+def test_a_check_no_solution_can_pass_holds_the_torques_within_limits(robot, core, tolerance):
+    """Every attempt of the tick rejected by each core's own check: the warm, cold and balance attempts are all
+    made and the torques held (zero before any good solve); an honest tolerance accepts the same QP again."""
+    q, v = standing_state(robot)
+    state = RobotState(q=q, v=v)
+    ctrl = WholeBodyController(robot, WbcConfig(qp=QPConfig(core=core, **tolerance)))
+    ctrl.hold_current(state)
+    ctrl.set_hand_active("left_rubber_hand", True)
+    ctrl.hands["left_rubber_hand"].set_offset(np.array([0.2, 0.0, 0.1]))
+    sol = ctrl.compute(state)
+    assert sol.fallback == "hold_last_tau" and np.isnan(sol.eom_residual)
+    np.testing.assert_array_equal(sol.tau, 0.0)
+    honest = WholeBodyController(robot, WbcConfig(qp=QPConfig(core=core)))
+    honest.hold_current(state)
+    assert honest.compute(state).fallback is None
 
 
 def test_failed_cold_resolve_falls_back_to_balance_alone(standing):
@@ -168,9 +205,9 @@ def test_failed_cold_resolve_falls_back_to_balance_alone(standing):
     ctrl.hands["left_rubber_hand"].set_offset(np.array([0.3, 0.0, 0.0]))  # a hand demand the fallback drops
     full = ctrl.compute(state)
     assert full.fallback is None and np.abs(full.qdd).max() > 1.0
-    ctrl.qp.solver = _FailingSolver(ctrl.qp.solver, fail_warm=1, fail_cold=1, nan=True)
+    ctrl.qp.impl = _FailingAttempts(ctrl.qp.impl, fail_warm=1, fail_cold=1)
     sol = ctrl.compute(state)
-    assert sol.fallback == "balance_only" and sol.failed and ctrl.qp.solver.calls == [True, False, False]
+    assert sol.fallback == "balance_only" and sol.failed and ctrl.qp.impl.calls == [True, False, False]
     _check_physics(ctrl, sol, state)
     assert np.abs(sol.qdd).max() < 0.05  # the hand's pull is gone: balance at rest
     assert sol.f_contacts[:, 2].sum() == pytest.approx(ctrl.robot.total_mass * 9.81, rel=5e-3)
@@ -179,9 +216,9 @@ def test_failed_cold_resolve_falls_back_to_balance_alone(standing):
 def test_every_level_failing_holds_last_torques(standing):
     ctrl, state = standing
     good = ctrl.compute(state)
-    ctrl.qp.solver = _FailingSolver(ctrl.qp.solver, fail_warm=1, fail_cold=2, nan=True)
+    ctrl.qp.impl = _FailingAttempts(ctrl.qp.impl, fail_warm=1, fail_cold=2)
     sol = ctrl.compute(state)
-    assert sol.fallback == "hold_last_tau" and ctrl.qp.solver.calls == [True, False, False]
+    assert sol.fallback == "hold_last_tau" and ctrl.qp.impl.calls == [True, False, False]
     np.testing.assert_array_equal(sol.tau, good.tau)
     assert np.all(np.isfinite(sol.tau)) and np.all(np.abs(sol.tau) <= ctrl.robot.tau_max)
     # the next tick solves normally again
@@ -192,20 +229,20 @@ def test_hold_before_any_good_solve_is_zero_torque(standing):
     ctrl, state = standing
     ctrl.qp.reset()
     # after a reset the first solve starts from scratch; that, the cold re-solve and the balance QP all fail
-    ctrl.qp.solver = _FailingSolver(ctrl.qp.solver, fail_cold=3)
+    ctrl.qp.impl = _FailingAttempts(ctrl.qp.impl, fail_cold=3)
     sol = ctrl.compute(state)
-    assert sol.fallback == "hold_last_tau" and ctrl.qp.solver.calls == [False, False, False]
+    assert sol.fallback == "hold_last_tau" and ctrl.qp.impl.calls == [False, False, False]
     np.testing.assert_array_equal(sol.tau, 0.0)
 
 
 def test_contact_switch_starts_from_scratch_without_counting_a_failure(standing):
     ctrl, state = standing
     ctrl.compute(state)
-    ctrl.qp.solver = _FailingSolver(ctrl.qp.solver)
+    ctrl.qp.impl = _FailingAttempts(ctrl.qp.impl)
     ctrl.compute(state)
     ctrl.set_stance(left=True, right=False)
     sol = ctrl.compute(state)
-    assert ctrl.qp.solver.calls == [True, False] and sol.fallback is None
+    assert ctrl.qp.impl.calls == [True, False] and sol.fallback is None
 
 
 def test_friction_pyramid_is_inside_the_cone():

@@ -8,6 +8,7 @@ import pinocchio as pin
 import pytest
 
 from controllers.diagnostics import CONTACT_MODES, QPStats
+from controllers.qp import QPConfig
 from controllers.solvers import ProxsuiteSolver, QPProblem
 from controllers.state import RobotState
 from controllers.timing import STAGES, StageTimer, summarize_stage_times
@@ -80,11 +81,13 @@ def _reference_problem(ctrl, terms, mask) -> QPProblem:
     return QPProblem(H, g, A, b, C, l, u, l_box, u_box)
 
 
+@pytest.mark.parametrize("core", ["compiled", "python"])
 @pytest.mark.parametrize("mode", list(MASKS))
-def test_qp_assembly_and_torques_equal_the_straightforward_ones(robot, mode):
-    """On recorded states and each contact mode: the same QP data to 1e-12 (relative to each matrix's scale), the
-    same torques to the solver's tolerance as the reference problem solved from scratch."""
-    ctrl = WholeBodyController(robot, WbcConfig())
+def test_qp_assembly_and_torques_equal_the_straightforward_ones(robot, mode, core):
+    """On recorded states and each contact mode, for each implementation of the QP (the compiled core and the
+    Python one): the same QP data to 1e-12 (relative to each matrix's scale), the same torques to the solver's
+    tolerance as the reference problem solved from scratch."""
+    ctrl = WholeBodyController(robot, WbcConfig(qp=QPConfig(core=core)))
     for q, v in _recorded_states(robot):
         ctrl.hold_current(RobotState(q=q, v=v))
         ctrl.com.set_reference(robot.com(robot.q) + [0.01, -0.005, 0.0])
@@ -94,7 +97,8 @@ def test_qp_assembly_and_torques_equal_the_straightforward_ones(robot, mode):
         terms = [t.compute(robot) for t in ctrl.tasks.values() if t.enabled]
         mask = ctrl.contacts.point_mask(ctrl.stance)
         ref = _reference_problem(ctrl, terms, mask)
-        got = ctrl.qp.build(terms, mask)
+        ctrl.qp.impl.build(terms, mask)
+        got = ctrl.qp.impl.problem() if core == "compiled" else ctrl.qp.build(terms, mask)
         for name in (f.name for f in dataclasses.fields(QPProblem)):
             a, b = getattr(got, name), getattr(ref, name)
             scale = max(np.abs(b[np.abs(b) < 1e19]).max(initial=0.0), 1.0)
@@ -107,6 +111,42 @@ def test_qp_assembly_and_torques_equal_the_straightforward_ones(robot, mode):
         Jc = _point_jacobians(robot, ctrl.contacts)
         tau_ref = np.hstack([robot.data.M[6:], -Jc[:, 6:].T]) @ y + robot.data.nle[6:]
         np.testing.assert_allclose(sol.tau, np.clip(tau_ref, -robot.tau_max, robot.tau_max), atol=1e-4)
+
+
+def test_compiled_contact_jacobians_from_the_soles_equal_pinocchios_point_jacobians(robot):
+    """The compiled core forms each contact point's Jacobian from its sole's and the point's lever arm,
+    J_lin - [R r]x J_ang: equal to Pinocchio's own point Jacobian to 1e-12, on perturbed states, moving."""
+    ctrl = WholeBodyController(robot, WbcConfig(qp=QPConfig(core="compiled")))
+    for q, v in _recorded_states(robot, seed=3):
+        q = q.copy()
+        q[3:7] = pin.Quaternion(pin.rpy.rpyToMatrix(0.2, -0.3, 1.1)).coeffs()  # a tilted, turned base
+        ctrl.hold_current(RobotState(q=q, v=v))
+        terms = [t.compute(robot) for t in ctrl.tasks.values() if t.enabled]
+        ctrl.qp.impl.build(terms, ctrl.contacts.point_mask((True, True)))
+        np.testing.assert_allclose(ctrl.qp.impl.core.contact_jacobian(), _point_jacobians(robot, ctrl.contacts),
+                                   rtol=0, atol=1e-12)
+
+
+def test_compiled_and_python_cores_give_the_same_closed_loop_to_solver_tolerance():
+    """The same 1 s standing reach (hand target moving, the closed loop through MuJoCo) with each core: the same
+    torques to the solver's tolerance at every tick, the same final state to 1e-6, the same iterations."""
+    from g1_locomanip_env.scenarios import standing_setup
+
+    runs = {}
+    for core in ("compiled", "python"):
+        sim, controller, loop = standing_setup(config=WbcConfig(qp=QPConfig(core=core)))
+        controller.set_hand_active("left_rubber_hand", True)
+        taus, iterations = [], []
+        for k in range(500):
+            controller.hands["left_rubber_hand"].set_offset(np.array([0.1, 0.0, 0.1]) * min(1.0, k / 250))
+            sol = loop.step()
+            taus.append(sol.tau.copy())
+            iterations.append(sol.iterations)
+        runs[core] = np.array(taus), iterations, sim.data.qpos.copy()
+    (tau_c, it_c, q_c), (tau_p, it_p, q_p) = runs["compiled"], runs["python"]
+    np.testing.assert_allclose(tau_c, tau_p, rtol=0, atol=1e-4)
+    np.testing.assert_allclose(q_c, q_p, rtol=0, atol=1e-6)
+    assert sum(it_c) == pytest.approx(sum(it_p), rel=0.05)
 
 
 def test_quintic_and_so3_paths_from_precomputed_coefficients_equal_the_direct_formulas():

@@ -1,6 +1,7 @@
 """Builds the compiled QP core (controllers/_core/wbc_qp.cpp -> controllers._wbc_qp); everything else is in
 pyproject.toml. Header-only dependencies, found in the build environment: Eigen (cmeel-eigen), proxsuite's C++
-headers (shipped in its wheel) and pybind11."""
+headers (shipped in its wheel) and pybind11. Needs a C++17 compiler; without one the install goes on without the
+core (``optional``: setuptools reports the failure) and the controller runs its Python core (controllers/qp.py)."""
 
 from importlib.metadata import distribution
 
@@ -19,6 +20,7 @@ core = Pybind11Extension(
     "controllers._wbc_qp",
     ["controllers/_core/wbc_qp.cpp"],
     cxx_std=17,
+    optional=True,
     # Third-party headers as system headers (their warnings are theirs). The baseline instruction set and no OpenMP:
     # the same QP gives the same bits on every run (see the source).
     extra_compile_args=["-isystem", _include("cmeel-eigen", "/eigen3"), "-isystem", _include("proxsuite"), "-O3",

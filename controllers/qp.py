@@ -34,6 +34,8 @@ backend. The fallback levels above are this module's, for both.
 
 from __future__ import annotations
 
+import importlib
+import importlib.util
 import math
 import time
 from collections.abc import Callable
@@ -48,12 +50,13 @@ from controllers.solvers import SOLVERS, ProxsuiteSettings, QPProblem, RawSoluti
 from controllers.tasks.base import TaskTerm
 from controllers.timing import QP_BUILD, QP_CHECK, QP_SOLVE, StageTimer
 
-__all__ = ["CORES", "FALLBACKS", "Attempt", "QPConfig", "WbcSolution", "WholeBodyQP"]
+__all__ = ["CORES", "FALLBACKS", "Attempt", "QPConfig", "WbcSolution", "WholeBodyQP", "compiled_core_available"]
 
 #: The fallback levels, in the order they are tried after the warm-started solve (module docstring).
 FALLBACKS: tuple[str, ...] = ("cold_resolve", "balance_only", "hold_last_tau")
 
-#: Implementations of build, solve and check (module docstring); "auto": compiled with proxsuite, else python.
+#: Implementations of build, solve and check (module docstring). "auto": the compiled core with proxsuite when it is
+#: built (``compiled_core_available``; an install without a C++ compiler leaves it out), else python.
 CORES: tuple[str, ...] = ("auto", "compiled", "python")
 
 _INF = 1e20  # proxsuite and OSQP treat |bound| >= 1e20 as infinite
@@ -200,12 +203,15 @@ class WholeBodyQP:
 
         cfg = self.config
         #: "compiled" or "python" (QPConfig.core resolved).
-        self.core = "compiled" if cfg.core == "compiled" or (cfg.core == "auto" and cfg.solver == "proxsuite") \
-            else "python"
+        self.core = "compiled" if cfg.core == "compiled" or (
+            cfg.core == "auto" and cfg.solver == "proxsuite" and compiled_core_available()) else "python"
         #: The backend's Python interface (the python core only).
         self.solver = make_solver(cfg.solver, self.n, self.n_eq, self.n_in) if self.core == "python" else None
         #: Builds, solves and checks one attempt at a time (``build``, ``solve(warm) -> Attempt``, ``reset``).
         self.impl = _CompiledCore(self) if self.core == "compiled" else _PythonCore(self)
+        #: The compiled core's task-row buffer (``clear_rows``, ``add_*``; see :meth:`Task.add_rows`), or None
+        #: with the Python core: the tasks then give their terms to :meth:`solve`.
+        self.rows = self.impl.core if self.core == "compiled" else None
         self._last_tau = np.zeros(na)
         self._last_mask: NDArray[np.bool_] | None = None
         #: Charged with the build, solve and check stages when set (the controller's ``attach_timer``).
@@ -280,12 +286,13 @@ class WholeBodyQP:
     # ------------------------------------------------------------------ solve
     def solve(
         self,
-        terms: list[TaskTerm],
+        terms: list[TaskTerm] | None,
         contact_mask: NDArray[np.bool_],
         balance_terms: Callable[[], list[TaskTerm]] | None = None,
     ) -> WbcSolution:
         """Build, solve warm, check, and fall back if needed: cold re-solve, then the balance-only QP of
-        ``balance_terms()`` (when given), then hold the last torques."""
+        ``balance_terms()`` (when given), then hold the last torques. ``terms=None`` (the compiled core only): the
+        task rows added to the core since its ``clear_rows`` (:meth:`WholeBodyController.compute` adds them)."""
         t_build = time.perf_counter()
         impl = self.impl
         mask = np.asarray(contact_mask, dtype=bool)
@@ -383,6 +390,12 @@ class WholeBodyQP:
         self._last_mask = None
 
 
+def compiled_core_available() -> bool:
+    """Whether the compiled QP core ``controllers._wbc_qp`` is built (``pip install`` compiles it; without a C++17
+    compiler the install goes on without it and ``QPConfig(core="auto")`` runs the Python core)."""
+    return importlib.util.find_spec("controllers._wbc_qp") is not None
+
+
 class _PythonCore:
     """One attempt at a time with numpy and the backend's Python bindings: the reference implementation."""
 
@@ -391,6 +404,8 @@ class _PythonCore:
         self.problem: QPProblem | None = None
 
     def build(self, terms: list[TaskTerm], mask: NDArray[np.bool_]) -> None:
+        if terms is None:
+            raise ValueError("the Python QP core needs the task terms (terms=None is the compiled core's rows)")
         self.problem = self.qp.build(terms, mask)
 
     def solve(self, warm: bool) -> Attempt:
@@ -409,7 +424,7 @@ class _CompiledCore:
 
     def __init__(self, qp: WholeBodyQP) -> None:
         try:
-            from controllers import _wbc_qp
+            _wbc_qp = importlib.import_module("controllers._wbc_qp")
         except ImportError as err:
             raise ImportError(
                 "the compiled QP core controllers._wbc_qp is not built (`pip install -e .` compiles it from "
@@ -431,14 +446,15 @@ class _CompiledCore:
         self._soles = tuple(robot.frame_id(name) for name in contacts.sole_frames)
         self.solve, self.reset = self.core.solve, self.core.reset
 
-    def build(self, terms: list[TaskTerm], mask: NDArray[np.bool_]) -> None:
-        robot, (left, right) = self.robot, self._soles
-        self.core.build(
-            robot.data.M, robot.data.nle, robot.jacobian_lwa(left), robot.placement(left).rotation,
-            robot.jacobian_lwa(right), robot.placement(right).rotation, np.vstack([t.J for t in terms]),
-            np.concatenate([t.weights for t in terms]), np.concatenate([t.rhs for t in terms]), robot.q[7:],
-            robot.v[6:], mask,
-        )
+    def build(self, terms: list[TaskTerm] | None, mask: NDArray[np.bool_]) -> None:
+        """The QP of ``terms``, or (None) of the task rows added since the core's ``clear_rows``."""
+        robot, core, (left, right) = self.robot, self.core, self._soles
+        if terms is not None:
+            core.clear_rows(robot.q, robot.v)
+            for t in terms:
+                core.add_rows(t.J, t.rhs, t.weights)
+        core.build_rows(robot.data.M, robot.data.nle, robot.jacobian_lwa(left), robot.placement(left).rotation,
+                        robot.jacobian_lwa(right), robot.placement(right).rotation, mask)
 
     def problem(self) -> QPProblem:
         """The last build's QP data (copies)."""

@@ -219,10 +219,19 @@ class WholeBodyController:
     def compute(self, state: RobotState, *, model_updated: bool = False) -> WbcSolution:
         """One control tick at ``state``: model update, task terms, QP (with its fallbacks). ``model_updated``:
         the caller has just run ``robot.update(state.q, state.v)`` (it is not run twice)."""
+        robot = self.robot
         if not model_updated:
-            self.robot.update(state.q, state.v)
+            robot.update(state.q, state.v)
         t = time.perf_counter()
-        terms = [task.compute(self.robot) for task in self.tasks.values() if task.enabled]
+        enabled = [task for task in self.tasks.values() if task.enabled]
+        rows = self.qp.rows
+        if rows is not None:  # the compiled core forms the task rows (Task.add_rows)
+            rows.clear_rows(robot.q, robot.v)
+            for task in enabled:
+                task.add_rows(rows, robot)
+            terms = None
+        else:
+            terms = [task.compute(robot) for task in enabled]
         if self.timer is not None:
             self.timer.add(TASKS, t)
         return self.qp.solve(terms, self.contacts.point_mask(self._stance), self._balance_terms)

@@ -163,6 +163,7 @@ def _shared(
         "wall_time_s": wall_s,
         "control_hz": 1.0 / sim.timestep,
         "solver": solver,
+        "qp_core": loop.controller.qp.core,  # "compiled" or "python" (QPConfig.core)
         "qp": stats.summary(),
         "pinocchio_passes_per_tick": loop.pinocchio_passes_per_tick,
         # wall time per 2 ms physics step, all in, against a bare mj_step of the scene measured in this run

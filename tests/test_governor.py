@@ -11,8 +11,8 @@ import pytest
 from controllers.gait import Pose2D
 from controllers.gait.footsteps import step_admissible
 from controllers.gait.support import convex_hull, signed_distance
-from controllers.robot_description import FEET, contact_frame_names
 from controllers.qp import Attempt
+from controllers.robot_description import FEET, contact_frame_names
 from g1_locomanip_env import G1LocoManipEnv, GovernorConfig
 from g1_locomanip_env.governor import (
     CriticallyDamped,

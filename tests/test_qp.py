@@ -275,3 +275,24 @@ def test_proxsuite_runs_single_threaded_in_its_baseline_build():
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.split() == ["False", "True", "1", "True", "True", "True"]
+
+
+def test_the_qp_core_is_chosen_as_configured(robot, monkeypatch):
+    """auto: compiled with proxsuite when built, python otherwise and with OSQP; compiled: the C++ core or a clear
+    error; an impossible pairing is refused."""
+    import controllers.qp as qp_module
+
+    def core_of(**kw):
+        return WholeBodyController(robot, WbcConfig(qp=QPConfig(**kw))).qp.core
+
+    assert qp_module.compiled_core_available()  # this install built it (CI tests the compiled core)
+    assert core_of() == "compiled" and core_of(core="python") == "python" and core_of(solver="osqp") == "python"
+    with pytest.raises(ValueError, match="core 'compiled' runs proxsuite only"):
+        QPConfig(solver="osqp", core="compiled")
+    with pytest.raises(ValueError, match="QPConfig.core must be one of"):
+        QPConfig(core="fast")
+    monkeypatch.setattr(qp_module, "compiled_core_available", lambda: False)
+    assert core_of() == "python"
+    monkeypatch.setitem(sys.modules, "controllers._wbc_qp", None)  # as if it had not been built
+    with pytest.raises(ImportError, match="compiled QP core controllers._wbc_qp is not built"):
+        core_of(core="compiled")

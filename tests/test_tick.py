@@ -127,6 +127,59 @@ def test_compiled_contact_jacobians_from_the_soles_equal_pinocchios_point_jacobi
                                    rtol=0, atol=1e-12)
 
 
+def _task_rows(ctrl, robot):
+    """The compiled core's task rows (J, w, rhs) and the Python tasks' terms stacked, at the present state."""
+    enabled = [t for t in ctrl.tasks.values() if t.enabled]
+    core = ctrl.qp.impl.core
+    core.clear_rows(robot.q, robot.v)
+    for t in enabled:
+        t.add_rows(core, robot)
+    terms = [t.compute(robot) for t in enabled]
+    ref = (np.vstack([t.J for t in terms]), np.concatenate([t.weights for t in terms]),
+           np.concatenate([t.rhs for t in terms]))
+    return core.rows(), ref
+
+
+def test_compiled_task_rows_equal_the_python_terms(robot):
+    """The rows the compiled core forms for the CoM, frame (feet; a hand with an offset), orientation (pelvis) and
+    posture tasks equal the Python tasks' terms (J, weights, rhs) to 1e-12, on perturbed, moving states with every
+    reference and feed-forward away from the present state."""
+    ctrl = WholeBodyController(robot, WbcConfig(qp=QPConfig(core="compiled")))
+    rng = np.random.default_rng(7)
+    for q, v in _recorded_states(robot, seed=7):
+        ctrl.hold_current(RobotState(q=q, v=v))
+        ctrl.set_hand_active("left_rubber_hand", True)
+        ctrl.hands["left_rubber_hand"].set_offset(rng.normal(0.0, 0.05, 3))
+        ctrl.com.set_reference(ctrl.com.position_ref + rng.normal(0, 0.02, 3), rng.normal(0, 0.1, 3),
+                               rng.normal(0, 0.5, 3))
+        for task in (*ctrl.feet.values(), ctrl.hands["left_rubber_hand"]):
+            task.set_reference(task.pose_ref * pin.exp6(rng.normal(0.0, 0.05, 6)), rng.normal(0, 0.1, 6),
+                               rng.normal(0, 0.5, 6))
+        ctrl.pelvis.set_reference(ctrl.pelvis.rotation_ref @ so3_exp(rng.normal(0.0, 0.2, 3)), rng.normal(0, 0.1, 3),
+                                  rng.normal(0, 0.5, 3))
+        ctrl.posture.set_reference(robot.q[7:] + rng.normal(0, 0.05, robot.na), rng.normal(0, 0.1, robot.na),
+                                   rng.normal(0, 0.5, robot.na))
+        got, ref = _task_rows(ctrl, robot)
+        for a, b, name in zip(got, ref, ("J", "w", "rhs"), strict=True):
+            np.testing.assert_allclose(a, b, rtol=0, atol=1e-12 * max(np.abs(b).max(), 1.0), err_msg=name)
+
+
+@pytest.mark.parametrize("angle", [0.0, 1e-9, 1e-5, 0.3, 2.0, 3.1, np.pi - 1e-5])
+def test_compiled_orientation_error_is_pinocchios_log3(robot, angle):
+    """The compiled core's rotation log (its own, as pinocchio.log3) through the pelvis task's rows, from a zero
+    error through the small-angle expansion to near a half turn (where the axis comes from R's diagonal)."""
+    ctrl = WholeBodyController(robot, WbcConfig(qp=QPConfig(core="compiled")))
+    q, v = standing_state(robot)
+    ctrl.hold_current(RobotState(q=q, v=v))
+    axis = np.array([0.3, -0.5, 0.8]) / np.linalg.norm([0.3, -0.5, 0.8])
+    ctrl.pelvis.set_reference(so3_exp(angle * axis) @ robot.placement(robot.frame_id("pelvis")).rotation)
+    got, ref = _task_rows(ctrl, robot)
+    # near a half turn the angle itself is ill-conditioned in R (d angle / d R ~ 1 / sin angle): both logs agree
+    # to what R's rounding allows there
+    tol = 1e-12 if angle < 3.0 else 1e-6
+    np.testing.assert_allclose(got[2], ref[2], rtol=0, atol=tol * max(np.abs(ref[2]).max(), 1.0))
+
+
 def test_compiled_and_python_cores_give_the_same_closed_loop_to_solver_tolerance():
     """The same 1 s standing reach (hand target moving, the closed loop through MuJoCo) with each core: the same
     torques to the solver's tolerance at every tick, the same final state to 1e-6, the same iterations."""

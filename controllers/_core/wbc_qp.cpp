@@ -13,12 +13,17 @@
 // residual on [qdd; tau; f], every bound). The fallback levels stay in Python: this class solves and checks one
 // attempt at a time. The Python build is the reference: tests/test_tick.py checks this one against it.
 //
+// The task rows (CoM, frame, orientation and posture tasks: controllers/tasks/) can be formed here too, from the
+// kinematics Pinocchio computed and the tasks' references: the same formulas as their Python error_terms, which
+// stay the reference (tests/test_tick.py compares the two). Any other task adds its Python-computed rows.
+//
 // Reproducible by construction: no OpenMP (PROXSUITE_ENABLE_OPENMP undefined), no run-time instruction-set
 // dispatch (built for the baseline x86-64 instruction set), so the same inputs give the same bits.
 
 #include <Eigen/Core>
 #include <chrono>
 #include <cmath>
+#include <initializer_list>
 #include <optional>
 #include <proxsuite/proxqp/dense/dense.hpp>
 #include <pybind11/eigen.h>
@@ -44,6 +49,7 @@ using Mask = Eigen::Matrix<bool, Eigen::Dynamic, 1>;
 namespace {
 
 constexpr double kInf = 1e20;  // proxsuite treats |bound| >= 1e20 as infinite (as qp.py's _INF)
+constexpr double kPi = 3.14159265358979323846;
 
 const char* status_name(pq::QPSolverOutput s) {
   switch (s) {
@@ -64,6 +70,45 @@ void check_shape(const char* what, Index rows, Index cols, Index want_rows, Inde
                                 std::to_string(rows) + ", " + std::to_string(cols) + ")");
   }
 }
+
+// log on SO(3): the rotation vector w with exp([w]x) = R, |w| in [0, pi] (as pinocchio.log3).
+Eigen::Vector3d log3(const Eigen::Matrix3d& R) {
+  const Eigen::Vector3d vee(R(2, 1) - R(1, 2), R(0, 2) - R(2, 0), R(1, 0) - R(0, 1));  // 2 sin(theta) axis
+  const double c = std::min(1.0, std::max(-1.0, 0.5 * (R.trace() - 1.0)));
+  const double theta = std::acos(c);
+  if (theta < 1e-4) {  // theta / (2 sin theta) = (1 + theta^2 / 6 + 7 theta^4 / 360) / 2
+    const double t2 = theta * theta;
+    return 0.5 * (1.0 + t2 / 6.0 + 7.0 * t2 * t2 / 360.0) * vee;
+  }
+  if (theta < kPi - 1e-3) return theta / (2.0 * std::sin(theta)) * vee;
+  // Near pi sin(theta) vanishes: the axis from the diagonal of R = I + (1 - cos) (a a^T - I) + sin [a]x, its sign
+  // from the (small) antisymmetric part.
+  Eigen::Vector3d a;
+  const double k = 1.0 - c;
+  for (int i = 0; i < 3; ++i) a[i] = std::sqrt(std::max(0.0, (R(i, i) - c) / k));
+  int big = 0;
+  a.maxCoeff(&big);
+  const double s_big = vee[big] >= 0.0 ? 1.0 : -1.0;
+  a[big] *= s_big;
+  for (int i = 0; i < 3; ++i) {
+    if (i == big) continue;
+    const double sym = R(i, big) + R(big, i);  // 2 (1 - cos) a_i a_big
+    a[i] = sym / (2.0 * k * a[big]);
+  }
+  return theta * a.normalized();
+}
+
+// Every vector of a task's inputs has the task's dimension (Eigen does not check sizes in a release build).
+void check_sizes(const char* task, Index n, std::initializer_list<const VecIn*> vectors) {
+  for (const VecIn* v : vectors) {
+    if (v->size() != n) {
+      throw std::invalid_argument(std::string("WbcQPCore: every vector of a ") + task + " task has size " +
+                                  std::to_string(n) + ", got one of size " + std::to_string(v->size()));
+    }
+  }
+}
+
+void check_rotation(const char* what, const MatIn& R) { check_shape(what, R.rows(), R.cols(), 3, 3); }
 
 }  // namespace
 
@@ -164,24 +209,116 @@ class WbcQPCore {
     l_.tail(na_) = -tau_max_ - h_a;
     u_.tail(na_) = tau_max_ - h_a;
 
-    H_.noalias() = E.transpose() * E;
-    H_ *= reg_tau_;
-    Jw_.noalias() = J.transpose() * w.asDiagonal();  // (nv, k)
-    H_.topLeftCorner(nv_, nv_).noalias() += Jw_ * J;
+    // H's lower triangle from the rows' outer products, each over its nonzeros only (see add_gram); then mirrored.
+    H_.setZero();
+    add_gram(E, nullptr, reg_tau_, n_);
+    add_gram(J, &w, 1.0, nv_);
+    H_.triangularView<Eigen::StrictlyUpper>() = H_.transpose();
     H_.diagonal() += reg_diag_;
     g_.noalias() = E.transpose() * h_a;
     g_ *= reg_tau_;
-    g_.head(nv_).noalias() -= Jw_ * rhs;
+    wrhs_ = w.cwiseProduct(rhs);
+    g_.head(nv_).noalias() -= J.transpose() * wrhs_;
 
     if (mask_.size() != mask.size() || mask_ != mask) set_contact_bounds(mask);
     joint_acceleration_bounds(qj, vj);
+  }
+
+  // ---------------------------------------------------------------- task rows
+  // Each tick: clear_rows(q, v), one add_* per enabled task (the controller's order), then build_rows. Every task
+  // row is  weight (J qdd - rhs),  rhs = a_ref + kp e + kd e_dot - J_dot v  (controllers/tasks/base.py).
+  void clear_rows(const VecIn& q, const VecIn& v) {
+    check_shape("q", q.size(), 1, nv_ + 1, 1);
+    check_shape("v", v.size(), 1, nv_, 1);
+    q_ = q;
+    v_ = v;
+    k_ = 0;
+  }
+
+  // Rows computed elsewhere (a Python task's term): J (m, nv), rhs (m), w (m).
+  void add_rows(const MatIn& J, const VecIn& rhs, const VecIn& w) {
+    check_shape("J", J.rows(), J.cols(), w.size(), nv_);
+    check_shape("rhs", rhs.size(), 1, w.size(), 1);
+    const Index m = w.size();
+    auto rows = grow(m);
+    rows.J = J;
+    rows.rhs = rhs;
+    rows.w = w;
+  }
+
+  // CoM: e = ref - c, e_dot = vel_ref - c_dot, drift = the CoM acceleration at qdd = 0; J = Jcom (3, nv).
+  void add_com(const VecIn& c, const VecIn& c_dot, const VecIn& drift, const MatIn& Jcom, const VecIn& ref,
+               const VecIn& vel_ref, const VecIn& acc_ref, const VecIn& kp, const VecIn& kd, const VecIn& w) {
+    check_shape("Jcom", Jcom.rows(), Jcom.cols(), 3, nv_);
+    check_sizes("CoM", 3, {&c, &c_dot, &drift, &ref, &vel_ref, &acc_ref, &kp, &kd, &w});
+    auto rows = grow(3);
+    rows.J = Jcom;
+    rows.rhs = acc_ref + kp.cwiseProduct(ref - c) + kd.cwiseProduct(vel_ref - c_dot) - drift;
+    rows.w = w;
+  }
+
+  // Frame (6): e = [p_ref - p; log3(R_ref R^T)], e_dot = vel_ref - J v; J, drift: LOCAL_WORLD_ALIGNED (6, nv), (6).
+  void add_frame(const VecIn& p, const MatIn& R, const MatIn& J, const VecIn& drift, const VecIn& p_ref,
+                 const MatIn& R_ref, const VecIn& vel_ref, const VecIn& acc_ref, const VecIn& kp, const VecIn& kd,
+                 const VecIn& w) {
+    check_shape("J", J.rows(), J.cols(), 6, nv_);
+    check_sizes("frame", 3, {&p, &p_ref});
+    check_sizes("frame", 6, {&drift, &vel_ref, &acc_ref, &kp, &kd, &w});
+    check_rotation("R", R);
+    check_rotation("R_ref", R_ref);
+    Eigen::Matrix<double, 6, 1> e;
+    e.head<3>() = p_ref - p;
+    e.tail<3>() = log3(R_ref * R.transpose());
+    auto rows = grow(6);
+    rows.J = J;
+    rows.rhs = acc_ref + kp.cwiseProduct(e) + kd.cwiseProduct(vel_ref - J * v_) - drift;
+    rows.w = w;
+  }
+
+  // Orientation (3): the angular half of a frame task (J, drift: the frame's (6, nv), (6); rows 3:6 used).
+  void add_orientation(const MatIn& R, const MatIn& J, const VecIn& drift, const MatIn& R_ref, const VecIn& vel_ref,
+                       const VecIn& acc_ref, const VecIn& kp, const VecIn& kd, const VecIn& w) {
+    check_shape("J", J.rows(), J.cols(), 6, nv_);
+    check_sizes("orientation", 6, {&drift});
+    check_sizes("orientation", 3, {&vel_ref, &acc_ref, &kp, &kd, &w});
+    check_rotation("R", R);
+    check_rotation("R_ref", R_ref);
+    const auto Ja = J.bottomRows(3);
+    const Eigen::Vector3d e = log3(R_ref * R.transpose());
+    auto rows = grow(3);
+    rows.J = Ja;
+    rows.rhs = acc_ref + kp.cwiseProduct(e) + kd.cwiseProduct(vel_ref - Ja * v_) - drift.tail(3);
+    rows.w = w;
+  }
+
+  // Posture (na): e = ref - q_joints, e_dot = vel_ref - v_joints, J = the joints' selection, no drift.
+  void add_posture(const VecIn& ref, const VecIn& vel_ref, const VecIn& acc_ref, const VecIn& kp, const VecIn& kd,
+                   const VecIn& w) {
+    check_sizes("posture", na_, {&ref, &vel_ref, &acc_ref, &kp, &kd, &w});
+    auto rows = grow(na_);
+    rows.J.setZero();
+    rows.J.rightCols(na_).setIdentity();
+    rows.rhs = acc_ref + kp.cwiseProduct(ref - q_.tail(na_)) + kd.cwiseProduct(vel_ref - v_.tail(na_));
+    rows.w = w;
+  }
+
+  // The rows added since clear_rows, as (J, w, rhs) copies (for tests).
+  py::tuple rows() const {
+    return py::make_tuple(RowMat(J_rows_.topRows(k_)), Vec(w_rows_.head(k_)), Vec(rhs_rows_.head(k_)));
+  }
+
+  // build() with the rows added since clear_rows as the task terms.
+  void build_rows(const MatIn& M, const VecIn& h, const MatIn& J_left, const MatIn& R_left, const MatIn& J_right,
+                  const MatIn& R_right, const Mask& mask) {
+    build(M, h, J_left, R_left, J_right, R_right, J_rows_.topRows(k_), w_rows_.head(k_), rhs_rows_.head(k_),
+          q_.tail(na_), v_.tail(na_), mask);
   }
 
   // One attempt: warm-started from the previous solution (warm) or from the equality-constrained guess.
   Attempt solve(bool warm) {
     const auto t0 = std::chrono::steady_clock::now();
     if (!qp_) {
-      qp_.emplace(n_, nb_, n_in_, true);
+      qp_.emplace(n_, nb_, n_in_, true);  // proxsuite's own choice of factorisation (PrimalLDLT: no faster)
       auto& s = qp_->settings;
       s.eps_abs = eps_abs_;
       s.eps_rel = 0.0;
@@ -229,6 +366,24 @@ class WbcQPCore {
   Index n_in() const { return n_in_; }
 
  private:
+  struct Rows {
+    Eigen::Block<RowMat, Eigen::Dynamic, Eigen::Dynamic, true> J;
+    Eigen::VectorBlock<Vec> rhs, w;
+  };
+
+  // The next m rows of the task-row buffer (grown as needed).
+  Rows grow(Index m) {
+    if (k_ + m > J_rows_.rows()) {
+      const Index cap = std::max<Index>(2 * (k_ + m), 64);
+      J_rows_.conservativeResize(cap, nv_);
+      rhs_rows_.conservativeResize(cap);
+      w_rows_.conservativeResize(cap);
+    }
+    const Index k0 = k_;
+    k_ += m;
+    return Rows{J_rows_.middleRows(k0, m), rhs_rows_.segment(k0, m), w_rows_.segment(k0, m)};
+  }
+
   void set_contact_bounds(const Mask& mask) {
     for (Index k = 0; k < nc_; ++k) {
       const Index j = nv_ + 3 * k;
@@ -246,6 +401,33 @@ class WbcQPCore {
       l_.segment(n_friction_ + foot * ppf_, ppf_).setConstant(on ? 0.0 : -kInf);
     }
     mask_ = mask;
+  }
+
+  // H[:cols, :cols] (lower triangle) += scale w_r R_r^T R_r for every row R_r of R (w_r = 1 without w), over the
+  // row's nonzero entries only. The rows are sparse: a posture row has one entry, a foot row the base and one leg,
+  // a torque row of E the joints its joint couples to in M and, for a leg, that foot's forces; dense products
+  // would spend ~10x the multiplications on zeros (measured: the build took longer than the solve).
+  template <class Rows>
+  void add_gram(const Rows& R, const VecIn* w, double scale, Index cols) {
+    nz_index_.resize(cols);
+    nz_value_.resize(cols);
+    for (Index r = 0; r < R.rows(); ++r) {
+      const double wr = w ? scale * (*w)[r] : scale;
+      if (wr == 0.0) continue;
+      Index m = 0;
+      for (Index c = 0; c < cols; ++c) {
+        const double value = R(r, c);
+        if (value != 0.0) {
+          nz_index_[m] = c;
+          nz_value_[m++] = value;
+        }
+      }
+      for (Index a = 0; a < m; ++a) {
+        const double va = wr * nz_value_[a];
+        double* column = H_.col(nz_index_[a]).data();
+        for (Index b = a; b < m; ++b) column[nz_index_[b]] += va * nz_value_[b];  // row >= column: lower
+      }
+    }
   }
 
   // Point k of the foot: v_k = v_sole + w x r_k = (J_lin - [r_k]x J_ang) qdot, with r_k = R lever_arm_k in world
@@ -315,9 +497,13 @@ class WbcQPCore {
   double mu_in_, mu_eq_, rho_;
   RowMat lever_arms_;
   Vec tau_max_, reg_diag_, limit_lo_, limit_hi_;
-  Mat H_, A_, C_, M_, Jc_, Jw_;
-  Vec g_, b_, l_, u_, l_box_, u_box_, h_, x_, tau_;
+  Mat H_, A_, C_, M_, Jc_;
+  Vec g_, b_, l_, u_, l_box_, u_box_, h_, x_, tau_, wrhs_, nz_value_;
+  Eigen::Matrix<Index, Eigen::Dynamic, 1> nz_index_;
   Mask mask_;
+  RowMat J_rows_;
+  Vec rhs_rows_, w_rows_, q_, v_;
+  Index k_ = 0;
   std::optional<pq::dense::QP<double>> qp_;
 };
 
@@ -345,10 +531,21 @@ PYBIND11_MODULE(_wbc_qp, m) {
            py::arg("limit_horizon_s"), py::arg("limit_margin_rad"), py::arg("eom_tol"), py::arg("bound_tol"),
            py::arg("qdd_runaway"), py::arg("eps_abs"), py::arg("eps_primal_inf"), py::arg("max_iter"),
            py::arg("mu_in"), py::arg("mu_eq"), py::arg("rho"))
-      .def("build", &WbcQPCore::build, py::arg("M"), py::arg("h"), py::arg("J_left"), py::arg("R_left"),
-           py::arg("J_right"), py::arg("R_right"), py::arg("J"), py::arg("w"), py::arg("rhs"), py::arg("qj"),
-           py::arg("vj"), py::arg("mask"))
       .def("contact_jacobian", &WbcQPCore::contact_jacobian)
+      .def("clear_rows", &WbcQPCore::clear_rows, py::arg("q"), py::arg("v"))
+      .def("add_rows", &WbcQPCore::add_rows, py::arg("J"), py::arg("rhs"), py::arg("w"))
+      .def("add_com", &WbcQPCore::add_com, py::arg("c"), py::arg("c_dot"), py::arg("drift"), py::arg("Jcom"),
+           py::arg("ref"), py::arg("vel_ref"), py::arg("acc_ref"), py::arg("kp"), py::arg("kd"), py::arg("w"))
+      .def("add_frame", &WbcQPCore::add_frame, py::arg("p"), py::arg("R"), py::arg("J"), py::arg("drift"),
+           py::arg("p_ref"), py::arg("R_ref"), py::arg("vel_ref"), py::arg("acc_ref"), py::arg("kp"), py::arg("kd"),
+           py::arg("w"))
+      .def("add_orientation", &WbcQPCore::add_orientation, py::arg("R"), py::arg("J"), py::arg("drift"),
+           py::arg("R_ref"), py::arg("vel_ref"), py::arg("acc_ref"), py::arg("kp"), py::arg("kd"), py::arg("w"))
+      .def("add_posture", &WbcQPCore::add_posture, py::arg("ref"), py::arg("vel_ref"), py::arg("acc_ref"),
+           py::arg("kp"), py::arg("kd"), py::arg("w"))
+      .def("rows", &WbcQPCore::rows)
+      .def("build_rows", &WbcQPCore::build_rows, py::arg("M"), py::arg("h"), py::arg("J_left"), py::arg("R_left"),
+           py::arg("J_right"), py::arg("R_right"), py::arg("mask"))
       .def("solve", &WbcQPCore::solve, py::arg("warm"))
       .def("reset", &WbcQPCore::reset)
       .def("problem", &WbcQPCore::problem)

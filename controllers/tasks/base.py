@@ -104,3 +104,10 @@ class Task(abc.ABC):
         """This task's QP term at the robot's current state."""
         e, e_dot, J, drift = self.error_terms(robot)
         return TaskTerm(self.name, J, self.desired_acceleration(e, e_dot) - drift, self.weights, e)
+
+    def add_rows(self, core, robot: G1WholeBodyModel) -> None:
+        """Add this task's rows to the compiled QP core (``controllers._wbc_qp.WbcQPCore``, after its
+        ``clear_rows``): here the rows of :meth:`compute`; the CoM, frame, orientation and posture tasks have the
+        core form them from the same inputs (the same formulas, in C++; tests/test_tick.py compares them)."""
+        term = self.compute(robot)
+        core.add_rows(term.J, term.rhs, term.weights)

@@ -42,5 +42,11 @@ class CoMTask(Task):
         e_dot = self._ref_vel - d.vcom[0]
         return e, e_dot, J, d.acom[0]
 
+    def add_rows(self, core, robot: G1WholeBodyModel) -> None:
+        d = robot.data
+        ref = self.position_ref if self.offset is None else self.position_ref + self.offset
+        core.add_com(d.com[0], d.vcom[0], d.acom[0], d.Jcom, ref, self._ref_vel, self._ref_acc, self.kp, self.kd,
+                     self.weights)
+
     def current(self, robot: G1WholeBodyModel) -> NDArray[np.float64]:
         return robot.com(robot.q)

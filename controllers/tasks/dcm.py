@@ -19,7 +19,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from controllers.gait.support import clamp_into
 from controllers.robot_model import G1WholeBodyModel
-from controllers.tasks.base import TaskTerm
+from controllers.tasks.base import Task, TaskTerm
 from controllers.tasks.com import CoMTask
 
 __all__ = ["DCMTask"]
@@ -71,3 +71,5 @@ class DCMTask(CoMTask):
         a_des[:2] = self.omega**2 * (c[:2] - self.zmp_cmd)
         a_des[2] = self._ref_acc[2] + self.kp[2] * e[2] + self.kd[2] * (self._ref_vel[2] - c_dot[2])
         return TaskTerm(self.name, d.Jcom, a_des - d.acom[0], self.weights, e)
+
+    add_rows = Task.add_rows  # its own compute (not the CoM task's rows)

@@ -68,3 +68,10 @@ class FrameTask(Task):
         e[3:] = pin.log3(self.pose_ref.rotation @ T.rotation.T)
         e_dot = self._ref_vel - J @ robot.v
         return e, e_dot, J, robot.drift_lwa(fid)
+
+    def add_rows(self, core, robot: G1WholeBodyModel) -> None:
+        fid = robot.frame_id(self.frame)
+        T, ref = robot.placement(fid), self.pose_ref
+        p_ref = ref.translation if self.offset is None else ref.translation + self.offset
+        core.add_frame(T.translation, T.rotation, robot.jacobian_lwa(fid), robot.drift_lwa(fid), p_ref, ref.rotation,
+                       self._ref_vel, self._ref_acc, self.kp, self.kd, self.weights)

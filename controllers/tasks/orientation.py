@@ -55,3 +55,8 @@ class OrientationTask(Task):
         e = pin.log3(self.rotation_ref @ robot.placement(fid).rotation.T)
         e_dot = self._ref_vel - J @ robot.v
         return e, e_dot, J, robot.drift_lwa(fid)[3:]
+
+    def add_rows(self, core, robot: G1WholeBodyModel) -> None:
+        fid = robot.frame_id(self.frame)
+        core.add_orientation(robot.placement(fid).rotation, robot.jacobian_lwa(fid), robot.drift_lwa(fid),
+                             self.rotation_ref, self._ref_vel, self._ref_acc, self.kp, self.kd, self.weights)

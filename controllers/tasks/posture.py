@@ -40,3 +40,6 @@ class PostureTask(Task):
         e = self.joints_ref - q[7:]
         e_dot = self._ref_vel - v[6:]
         return e, e_dot, robot.S, self._drift
+
+    def add_rows(self, core, robot: G1WholeBodyModel) -> None:
+        core.add_posture(self.joints_ref, self._ref_vel, self._ref_acc, self.kp, self.kd, self.weights)

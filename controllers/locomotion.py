@@ -1,7 +1,8 @@
 """Drives the whole-body controller from a walking pattern: CoM, feet, stance, pelvis yaw, per tick.
 
-The stance foot holds its planned footprint; the swing foot tracks its trajectory (task weight scaled by
-``swing_weight_scale``: 1 by default; a stiffer swing foot makes the QP fight the stance foot and the CoM for it)
+The stance foot holds its planned footprint (with the controller's stance weight); the swing foot tracks its
+trajectory (the feet's weight scaled by ``swing_weight_scale``: 1 by default; a stiffer swing foot makes the QP fight
+the stance foot and the CoM for it)
 with its contact forces bounded to zero; the CoM follows the preview-control reference (or DCM feedback on it, with
 ``dcm_gain``); the pelvis stays upright with the feet's mean yaw; the waist and arms get stiffer posture gains. A new
 goal is taken at the next step boundary.
@@ -58,8 +59,7 @@ class GaitTracker:
         self.pattern: WalkingPattern | None = None
         self._pending: WalkingPattern | None = None
         self._last_replan_t = -math.inf
-        self._foot_weight = controller.feet[FEET[0]].weights.copy()
-        self._in_contact: dict[str, bool] = {}  # per side, as last weighted
+        controller.swing_weight_scale = swing_weight_scale  # the controller weighs the feet by stance
         # sole corners in the sole frame (xy), per side
         self._corners = {foot.split("_")[0]: (foot_contact_points(foot) - sole_offset(foot))[:, :2] for foot in FEET}
 
@@ -148,9 +148,6 @@ class GaitTracker:
             vel[_XYZ_YAW] = state.vel
             acc[_XYZ_YAW] = state.acc
             task.set_reference(pin.SE3(rz(yaw), pose[:3].copy()), vel, acc, check=False)
-            if self._in_contact.get(side) != state.in_contact:
-                task.set_weight(self._foot_weight * (1.0 if state.in_contact else self.swing_weight_scale))
-                self._in_contact[side] = state.in_contact
             soles.append(Pose2D(float(pose[0]), float(pose[1]), yaw))
         c.pelvis.set_reference(rz(midpoint(*soles).yaw), check=False)  # the feet's mean heading
         c.set_stance(*s.stance)

@@ -30,6 +30,7 @@ from typing import Any, TypeVar
 
 from g1_locomanip_env.config import Perturbation
 from g1_locomanip_env.layers import ResidualScales
+from g1_locomanip_env.scenarios import push_direction_deg
 
 __all__ = [
     "PERTURB_PRESETS",
@@ -117,6 +118,16 @@ def non_negative_float(flag: str) -> Callable[[str], float]:
 def finite_float(flag: str) -> Callable[[str], float]:
     """Any finite number."""
     return _real(flag, lambda v: True, "a finite number")
+
+
+def push_direction(text: str) -> str:
+    """A push direction: ``lateral``, ``sagittal`` or degrees from the robot's forward axis towards its left (the
+    text, checked; :func:`g1_locomanip_env.scenarios.push_direction_deg` reads it)."""
+    try:
+        push_direction_deg(text)
+    except ValueError as err:
+        raise argparse.ArgumentTypeError(str(err)) from None
+    return text
 
 
 def seed_list(flag: str = "--seeds") -> Callable[[str], list[int]]:

@@ -19,7 +19,7 @@ import pinocchio as pin
 from numpy.typing import ArrayLike
 
 from controllers.expert import Phase
-from controllers.frames import feet_midpoint
+from controllers.frames import feet_midpoint, planar_pose
 from controllers.gait import GaitConfig
 from controllers.ik import whole_body_ik
 from controllers.locomotion import GaitTracker, sole_pose4
@@ -35,7 +35,9 @@ from g1_locomanip_env.status import task_status
 from g1_locomanip_env.wbc_loop import WbcLoop
 
 __all__ = [
+    "EIGHT_DIRECTIONS",
     "PUSH_DIRECTIONS",
+    "push_direction_deg",
     "WALK_DIRECTIONS",
     "run_capstone",
     "run_reach",
@@ -44,7 +46,25 @@ __all__ = [
     "standing_setup",
 ]
 
-PUSH_DIRECTIONS = {"lateral": np.array([0.0, 1.0, 0.0]), "sagittal": np.array([1.0, 0.0, 0.0])}
+#: Named push directions: degrees from the robot's forward axis (+x of its start frame) towards its left (+y).
+PUSH_DIRECTIONS = {"sagittal": 0.0, "lateral": 90.0}
+#: The push sweep's default: every 45 degrees.
+EIGHT_DIRECTIONS = tuple(str(d) for d in range(0, 360, 45))
+
+
+def push_direction_deg(direction: str | float) -> float:
+    """A push direction as degrees from the robot's forward axis towards its left: a name of ``PUSH_DIRECTIONS``
+    or a finite number of degrees (e.g. ``"135"``: backward, to the left)."""
+    if isinstance(direction, str) and direction in PUSH_DIRECTIONS:
+        return PUSH_DIRECTIONS[direction]
+    try:
+        deg = float(direction)
+    except (TypeError, ValueError):
+        deg = math.nan
+    if not math.isfinite(deg):
+        raise ValueError(f"push direction must be one of {list(PUSH_DIRECTIONS)} or a finite number of degrees "
+                         f"(from the robot's forward axis towards its left), got {direction!r}")
+    return deg
 #: A stance foot that moves more than this (m) from where it started has stepped.
 STEP_TOLERANCE_M = 0.01
 #: CoM error (m) under which a push counts as recovered.
@@ -193,24 +213,28 @@ def run_stand(
     solver: str = "proxsuite",
     video: Path | None = None,
     qp: QPConfig | None = None,
+    config: WbcConfig | None = None,
 ) -> dict:
-    """Stand in double support; optionally push the pelvis with ``push_newtons`` for ``push_seconds``.
+    """Stand in double support; optionally push the pelvis with ``push_newtons`` for ``push_seconds``, horizontally
+in ``push_direction`` (a name or degrees: :func:`push_direction_deg`; in the robot's start frame).
 
     ``recovery_time_s`` is measured from the push onset to the moment the CoM error falls below 1 cm for good;
     ``recovered`` means that happened within 2 s, with no step and no fall.
     """
-    if push_direction not in PUSH_DIRECTIONS:
-        raise ValueError(f"push_direction must be one of {list(PUSH_DIRECTIONS)}, got {push_direction!r}")
+    direction_deg = push_direction_deg(push_direction)
     for name, value in (("seconds", seconds), ("push_seconds", push_seconds), ("push_at", push_at)):
         if not (math.isfinite(value) and value >= 0):
             raise ValueError(f"{name} must be finite and >= 0, got {value}")
     if not math.isfinite(push_newtons):
         raise ValueError(f"push_newtons must be finite, got {push_newtons}")
-    config = WbcConfig(qp=qp) if qp is not None else None
+    if qp is not None:
+        config = replace(config or WbcConfig(), qp=qp)
     sim, controller, loop = standing_setup(solver=solver, config=config)
     recorder = _Recorder(sim, video)
     pelvis = sim.pelvis_body
-    force = push_newtons * PUSH_DIRECTIONS[push_direction]
+    heading = planar_pose(controller.robot.placement(controller.robot.frame_id("pelvis"))).yaw + math.radians(
+        direction_deg)
+    force = push_newtons * np.array([math.cos(heading), math.sin(heading), 0.0])
     com_ref = controller.com.position_ref.copy()
     feet0 = _feet_positions(controller)
     dt = controller.config.dt  # the control period (one QP per tick)
@@ -254,6 +278,7 @@ def run_stand(
         "stepped": bool(stepped),
         "push_newtons": push_newtons,
         "push_direction": push_direction,
+        "push_direction_deg": direction_deg,
         "com_error_final_m": float(com_err[-1]),
     }
     return _shared("stand", seed, solver, sim, loop, wall, success, fell, metrics)

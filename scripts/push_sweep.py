@@ -1,7 +1,10 @@
 """Find the largest pelvis push the standing controller recovers from, per direction, by bisection.
 
-    python scripts/push_sweep.py [--directions lateral sagittal] [--push-seconds 0.1] [--max-newtons 400]
-        [--tolerance 5] [--json out.json]
+    python scripts/push_sweep.py [--directions 0 45 ... 315 | lateral sagittal DEG ...] [--push-seconds 0.1]
+        [--max-newtons 400] [--tolerance 5] [--json out.json]
+
+Directions: names (``lateral`` = 90, ``sagittal`` = 0) or degrees from the robot's forward axis towards its left,
+in its start frame; by default every 45 degrees.
 
 Each trial is ``run_scenario.py stand`` with the push at t = 1 s and 3 s of settling; "recovered" as there (CoM
 back within 1 cm within 2 s of the push onset, no step, no fall). Bisection assumes that a robot which recovers
@@ -14,7 +17,8 @@ import argparse
 import json
 from pathlib import Path
 
-from g1_locomanip_env.scenarios import PUSH_DIRECTIONS, run_stand
+from g1_locomanip_env.cli import push_direction
+from g1_locomanip_env.scenarios import EIGHT_DIRECTIONS, run_stand
 
 
 def _trial(force: float, direction: str, push_seconds: float) -> dict:
@@ -27,7 +31,8 @@ def _trial(force: float, direction: str, push_seconds: float) -> dict:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--directions", nargs="+", choices=list(PUSH_DIRECTIONS), default=list(PUSH_DIRECTIONS))
+    parser.add_argument("--directions", nargs="+", type=push_direction, default=list(EIGHT_DIRECTIONS),
+                        metavar="lateral|sagittal|DEG")
     parser.add_argument("--push-seconds", type=float, default=0.1)
     parser.add_argument("--max-newtons", type=float, default=400.0)
     parser.add_argument("--tolerance", type=float, default=5.0, help="bisection stops at this bracket width (N)")

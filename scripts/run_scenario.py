@@ -22,8 +22,8 @@ from pathlib import Path
 
 from controllers.solvers import SOLVERS
 from controllers.timing import format_stage_table
+from g1_locomanip_env.cli import push_direction
 from g1_locomanip_env.scenarios import (
-    PUSH_DIRECTIONS,
     WALK_DIRECTIONS,
     run_capstone,
     run_reach,
@@ -47,7 +47,8 @@ def _parser() -> argparse.ArgumentParser:
     stand.add_argument("--push-newtons", type=float, default=0.0)
     stand.add_argument("--push-seconds", type=float, default=0.1)
     stand.add_argument("--push-at", type=float, default=2.0)
-    stand.add_argument("--push-direction", choices=list(PUSH_DIRECTIONS), default="lateral")
+    stand.add_argument("--push-direction", type=push_direction, default="lateral", metavar="lateral|sagittal|DEG",
+                       help="a name, or degrees from the robot's forward axis towards its left (start frame)")
     common(stand)
 
     reach = sub.add_parser("reach", help="reach with one hand to an offset from its nominal position")

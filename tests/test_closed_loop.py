@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from controllers.ik import whole_body_ik
-from g1_locomanip_env.scenarios import run_reach, run_stand, run_walk, standing_setup
+from g1_locomanip_env.scenarios import push_direction_deg, run_reach, run_stand, run_walk, standing_setup
 
 
 def _clean(result):
@@ -40,8 +40,25 @@ def test_recovers_from_a_lateral_push():
     assert m["com_error_final_m"] < 0.01
 
 
+@pytest.mark.slow
+def test_recovers_from_a_100_n_push_backward_left_without_a_step():
+    """The direction a loaded foot used to roll and slide in (135 deg: backward, to the left; 1.5 cm with the swing
+    foot's weight on both feet): with the stance weight both feet stay put."""
+    r = run_stand(seconds=3.0, push_newtons=100.0, push_seconds=0.1, push_at=0.5, push_direction="135")
+    _clean(r)
+    assert r["metrics"]["recovered"] and not r["metrics"]["stepped"] and r["metrics"]["push_direction_deg"] == 135.0
+
+
+def test_push_directions_by_name_or_degrees():
+    assert push_direction_deg("sagittal") == 0.0 and push_direction_deg("lateral") == 90.0
+    assert push_direction_deg("225") == 225.0 and push_direction_deg(-45.0) == -45.0
+    for bad in ("up", "nan", "inf", None):
+        with pytest.raises(ValueError, match="push direction must be one of"):
+            push_direction_deg(bad)
+
+
 def test_bad_scenario_arguments():
-    with pytest.raises(ValueError, match="push_direction"):
+    with pytest.raises(ValueError, match="push direction must be one of"):
         run_stand(seconds=1.0, push_direction="up")
     with pytest.raises(ValueError, match="hand"):
         run_reach(hand="middle")

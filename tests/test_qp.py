@@ -296,3 +296,21 @@ def test_the_qp_core_is_chosen_as_configured(robot, monkeypatch):
     monkeypatch.setitem(sys.modules, "controllers._wbc_qp", None)  # as if it had not been built
     with pytest.raises(ImportError, match="compiled QP core controllers._wbc_qp is not built"):
         core_of(core="compiled")
+
+
+def test_a_loaded_foot_outweighs_a_swinging_one(robot):
+    """Feet in contact get the stance weight (their acceleration is the contact's), a lifted foot the feet's
+    (swing) weight; changing the stance re-weighs them, and so does holding the present state."""
+    q, v = standing_state(robot)
+    ctrl = WholeBodyController(robot, WbcConfig())
+    cfg = ctrl.config
+    left, right = ctrl.feet.values()
+    assert cfg.stance_foot_weight > cfg.com.weight / 10 and cfg.stance_foot_weight > cfg.feet.weight
+    np.testing.assert_array_equal(left.weights, cfg.stance_foot_weight)
+    ctrl.set_stance(True, False)
+    np.testing.assert_array_equal(left.weights, cfg.stance_foot_weight)
+    np.testing.assert_array_equal(right.weights, cfg.feet.weight)
+    ctrl.hold_current(RobotState(q=q, v=v))
+    np.testing.assert_array_equal(right.weights, cfg.stance_foot_weight)
+    with pytest.raises(ValueError, match="stance_foot_weight"):
+        WbcConfig(stance_foot_weight=-1.0)

@@ -52,7 +52,8 @@ class WbcConfig:
     feet: TaskGains = TaskGains(kp=100.0, weight=100.0)
     #: The weight of a foot in contact. Its acceleration is the contact's, so its task outweighs the CoM's: with the
     #: swing weight (100) the QP bought CoM acceleration by moving a nearly unloaded stance foot (a 100 N x 0.1 s push
-    #: backward-left rolled the right foot 9.6 deg and moved it 1.5 cm; at 1000 it stays within 0.5 cm, any direction).
+    #: backward-left rolled the right foot 9.6 deg and moved it 1.5 cm). 500: within 0.74 cm from every direction
+    #: (300 still stepped; 1000 held the feet within 0.5 cm but slowed a backward push's recovery past 2 s).
     stance_foot_weight: float = 500.0
     hands: TaskGains = TaskGains(kp=100.0, weight=10.0)
     #: Weight of the hands' orientation rows relative to ``hands.weight`` (0: position-only hands).

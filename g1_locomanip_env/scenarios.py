@@ -65,6 +65,8 @@ def push_direction_deg(direction: str | float) -> float:
         raise ValueError(f"push direction must be one of {list(PUSH_DIRECTIONS)} or a finite number of degrees "
                          f"(from the robot's forward axis towards its left), got {direction!r}")
     return deg
+
+
 #: A stance foot that moves more than this (m) from where it started has stepped.
 STEP_TOLERANCE_M = 0.01
 #: CoM error (m) under which a push counts as recovered.

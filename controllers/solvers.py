@@ -151,10 +151,7 @@ class ProxsuiteSolver:
         self.reproducible = self.setup.reproducible
         self._proxqp = self.setup.module.proxqp
         self.n, self.n_eq, self.n_in = n, n_eq, n_in
-        self.settings = settings = settings or ProxsuiteSettings()
-        self.eps_abs, self.max_iter, self.rho = settings.eps_abs, settings.max_iter, settings.rho
-        self.mu_in, self.mu_eq = settings.mu_in, settings.mu_eq
-        self.eps_primal_inf = settings.eps_primal_inf
+        self.settings = settings or ProxsuiteSettings()
         self._qp = None
         self._solved = self._proxqp.QPSolverOutput.PROXQP_SOLVED
         self._warm = self._proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
@@ -162,9 +159,10 @@ class ProxsuiteSolver:
     def _new(self, p: QPProblem):
         qp = self._proxqp.dense.QP(self.n, self.n_eq, self.n_in, True)
         s = qp.settings
-        s.eps_abs, s.eps_rel, s.max_iter, s.verbose = self.eps_abs, 0.0, self.max_iter, False
-        s.eps_primal_inf = self.eps_primal_inf
-        s.default_rho = self.rho
+        c = self.settings
+        s.eps_abs, s.eps_rel, s.max_iter, s.verbose = c.eps_abs, 0.0, c.max_iter, False
+        s.eps_primal_inf = c.eps_primal_inf
+        s.default_rho = c.rho
         s.initial_guess = self._proxqp.InitialGuess.EQUALITY_CONSTRAINED_INITIAL_GUESS
         qp.init(p.H, p.g, p.A, p.b, p.C, p.l, p.u, p.l_box, p.u_box)
         return qp
@@ -177,7 +175,7 @@ class ProxsuiteSolver:
                 self._qp.settings.initial_guess = self._proxqp.InitialGuess.EQUALITY_CONSTRAINED_INITIAL_GUESS
             self._qp.update(
                 p.H, p.g, p.A, p.b, p.C, p.l, p.u, p.l_box, p.u_box,
-                update_preconditioner=False, mu_in=self.mu_in, mu_eq=self.mu_eq,
+                update_preconditioner=False, mu_in=self.settings.mu_in, mu_eq=self.settings.mu_eq,
             )
         self._qp.solve()
         # NOTE: the default initial guess is EQUALITY_CONSTRAINED; warm starts must be asked for explicitly, and

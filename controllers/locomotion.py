@@ -6,11 +6,25 @@ the stance foot and the CoM for it)
 with its contact forces bounded to zero; the CoM follows the preview-control reference (or DCM feedback on it, with
 ``dcm_gain``); the pelvis stays upright with the feet's mean yaw; the waist and arms get stiffer posture gains. A new
 goal is taken at the next step boundary.
+
+Capture-point step adjustment (:class:`StepAdjustment`): during single support the measured divergent component of
+motion (DCM, ``xi = c + c_dot / omega``, ``omega = sqrt(g / z_c)``) is compared with the plan's. With the stance
+foot's ZMP where the plan has it, an error ``e`` grows as ``e exp(omega t)``: at touchdown it is
+``e exp(omega (t_td - t))``. The stance ankle can stop an error as large as the room its centre of pressure has
+around the planned ZMP; when the error leaves that region (``ankle_lateral_m``, ``ankle_forward_m`` in the stance
+sole's axes), the swing foot lands the predicted error further (the landing shift kept inside the step limits):
+the next ZMP then sits where the plan had it relative to the DCM, and the walk from the landing on is replanned to
+the same goal from the plan's CoM state moved by the DCM error (its DCM the measured one), its footsteps carrying
+the shift away over the following steps. A push the stance ankle cannot absorb becomes a longer or wider step.
+Measured (``run_walk`` 1.5 m forward, one push of 0.1 s at 8 directions x 4 times in the step cycle): 40 N, 2/32
+falls without it, 0/32 with it; 60 N, 7/32 and 2/32 (the two left: pushes towards the stance foot, which the
+swing foot cannot cross over to catch).
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 import pinocchio as pin
@@ -18,18 +32,81 @@ from numpy.typing import NDArray
 
 from controllers.frames import rz
 from controllers.gait import GaitConfig, GaitSample, Pose2D, WalkingPattern, midpoint
+from controllers.gait.footsteps import Footstep, plan_footsteps
 from controllers.gait.support import convex_hull
 from controllers.robot_description import ACTUATED_JOINTS, FEET, foot_contact_points, sole_frame_name, sole_offset
 from controllers.tasks import DCMTask
+from controllers.trajectory import QuinticSegment
 from controllers.wbc import TaskGains, WholeBodyController
 
-__all__ = ["GaitTracker", "sole_pose4"]
+__all__ = ["STEP_ADJUSTMENT", "GaitTracker", "StepAdjustment", "sole_pose4"]
 
 #: Posture gains of the waist and arms while walking (the QP's default posture gains are for standing).
 UPPER_BODY_WALKING_POSTURE = TaskGains(kp=50.0, weight=10.0)
 
 _SIDE_TO_FOOT = {foot.split("_")[0]: foot for foot in FEET}
 _XYZ_YAW = np.array([0, 1, 2, 5])  # where a sole's [x, y, z, yaw] rates go in a frame task's [v; omega]
+
+
+@dataclass(frozen=True, kw_only=True)
+class StepAdjustment:
+    """Capture-point step adjustment (see the module docstring). ``ankle_lateral_m`` / ``ankle_forward_m``: the
+    DCM error (m, stance sole axes) the ankle is left to recover alone (the sole's half-width less the CoP margin
+    sideways; a good part of its half-length forward). Shifts (m) are of the landing relative to the planned
+    footstep, in the stance sole's axes: forward/backward, and sideways away from (outward) or towards (inward:
+    the feet must not cross) the stance foot. Once adjusting, the prediction is refreshed every ``period_s``
+    until ``freeze_s`` before touchdown; the shift the foot is on its way to is a quintic from where it is."""
+
+    ankle_lateral_m: float = 0.015
+    ankle_forward_m: float = 0.04
+    max_forward_m: float = 0.15
+    max_backward_m: float = 0.12
+    max_outward_m: float = 0.15
+    max_inward_m: float = 0.10
+    period_s: float = 0.02
+    freeze_s: float = 0.06
+
+    def __post_init__(self) -> None:
+        for name in ("ankle_lateral_m", "ankle_forward_m", "max_forward_m", "max_backward_m", "max_outward_m",
+                     "period_s", "freeze_s"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"StepAdjustment.{name} must be finite and > 0, got {value}")
+        if not (math.isfinite(self.max_inward_m) and self.max_inward_m >= 0):
+            raise ValueError(f"StepAdjustment.max_inward_m must be finite and >= 0, got {self.max_inward_m}")
+
+    def beyond_ankle(self, error: NDArray[np.float64], stance_yaw: float) -> bool:
+        """The DCM ``error`` (world xy) is outside what the stance ankle recovers."""
+        c, s = math.cos(stance_yaw), math.sin(stance_yaw)
+        fwd, lat = c * error[0] + s * error[1], -s * error[0] + c * error[1]
+        return abs(fwd) > self.ankle_forward_m or abs(lat) > self.ankle_lateral_m
+
+    def clip(self, shift: NDArray[np.float64], stance_yaw: float, side: str) -> NDArray[np.float64]:
+        """``shift`` (world xy) inside the limits, for the ``side`` foot landing beside a stance sole of yaw
+        ``stance_yaw``."""
+        c, s = math.cos(stance_yaw), math.sin(stance_yaw)
+        fwd, lat = c * shift[0] + s * shift[1], -s * shift[0] + c * shift[1]
+        out = 1.0 if side == "left" else -1.0  # the left foot lands to the stance foot's left
+        fwd = min(max(fwd, -self.max_backward_m), self.max_forward_m)
+        lat_out = min(max(out * lat, -self.max_inward_m), self.max_outward_m)
+        lat = out * lat_out
+        return np.array([c * fwd - s * lat, s * fwd + c * lat])
+
+
+#: The walking controllers' default step adjustment.
+STEP_ADJUSTMENT = StepAdjustment()
+
+
+class _Adjusted:
+    """The landing shift of the present swing: a quintic (xy) towards ``target`` ending at touchdown."""
+
+    def __init__(self, step: int, t: float, t_touchdown: float, target, start=None) -> None:
+        p0, v0, a0 = (np.zeros(2),) * 3 if start is None else start.sample(t)
+        self.step, self.t0, self.target = step, t, np.asarray(target, dtype=float)
+        self.path = QuinticSegment.between(p0, self.target, max(t_touchdown - t, 1e-3), v0=v0, a0=a0)
+
+    def sample(self, t: float):
+        return self.path.sample(t - self.t0)
 
 
 def sole_pose4(controller: WholeBodyController, side: str) -> NDArray[np.float64]:
@@ -50,11 +127,17 @@ class GaitTracker:
         swing_weight_scale: float = 1.0,
         dcm_gain: float | None = None,
         upper_body_posture: TaskGains | None = UPPER_BODY_WALKING_POSTURE,
+        step_adjustment: StepAdjustment | None = STEP_ADJUSTMENT,
     ) -> None:
         self.controller = controller
         self.config = config or GaitConfig(dt=controller.config.dt)
         self.swing_weight_scale = swing_weight_scale
         self.dcm_gain = dcm_gain
+        self.step_adjustment = step_adjustment
+        self._adjusted: _Adjusted | None = None  # the present swing's landing shift
+        self._next_check = -math.inf
+        #: Landings shifted by the step adjustment so far: ``(time, step index, shift xy)``.
+        self.adjustments: list[tuple[float, int, NDArray[np.float64]]] = []
         self.upper_body_posture = upper_body_posture
         self.pattern: WalkingPattern | None = None
         self._pending: WalkingPattern | None = None
@@ -83,6 +166,7 @@ class GaitTracker:
                 com_height_m=self.pattern.com_height, dcm_gain=self.dcm_gain, kp_z=float(old.kp[2]), weight=old.weights
             )
             self.controller.replace_task(dcm)
+        self._adjusted = None
         return self.pattern
 
     def set_goal(self, t: float, goal: Pose2D) -> float:
@@ -129,11 +213,88 @@ class GaitTracker:
     def done(self, t: float) -> bool:
         return self.pattern is not None and self._pending is None and self.pattern.done(t)
 
+    # ------------------------------------------------------------------ capture-point step adjustment
+    def dcm_error(self, s: GaitSample) -> NDArray[np.float64]:
+        """Measured minus planned DCM (xy, m) at the controller's model state, against the sample ``s``."""
+        robot, p = self.controller.robot, self.pattern
+        omega = math.sqrt(float(np.linalg.norm(robot.gravity)) / p.com_height)
+        c, cd = robot.com(robot.q), robot.com_velocity(robot.q, robot.v)
+        return c[:2] + cd[:2] / omega - (s.com[:2] + s.com_vel[:2] / omega)
+
+    def _adjust_landing(self, t: float, s: GaitSample) -> None:
+        """Refresh the swing foot's landing shift from the DCM error predicted at its touchdown."""
+        adj, p = self.step_adjustment, self.pattern
+        self._next_check = t + adj.period_s
+        i = next(k for k, st in enumerate(p.steps) if st.t_liftoff <= t < st.t_touchdown)
+        step = p.steps[i]
+        remaining = step.t_touchdown - t
+        active = self._adjusted is not None and self._adjusted.step == i
+        if remaining < adj.freeze_s:
+            return
+        side = step.footstep.side
+        stance_yaw = float(s.feet["right" if side == "left" else "left"].pose[3])
+        error = self.dcm_error(s)
+        if not active and not adj.beyond_ankle(error, stance_yaw):
+            return
+        omega = math.sqrt(float(np.linalg.norm(self.controller.robot.gravity)) / p.com_height)
+        target = adj.clip(error * math.exp(omega * remaining), stance_yaw, side)
+        self._adjusted = _Adjusted(i, t, step.t_touchdown, target, start=self._adjusted if active else None)
+
+    def _replan_after_adjusted_landing(self, t: float) -> None:
+        """The shifted foot has landed: the walk from here, replanned from the measured CoM state to the goal."""
+        p, adj = self.pattern, self._adjusted
+        self._adjusted = None
+        step = p.steps[adj.step]
+        s = p.sample(t)
+        feet = {side: s.feet[side].pose.copy() for side in ("left", "right")}
+        feet[step.footstep.side][:2] += adj.target
+        goal = self._pending.goal if self._pending is not None else p.goal
+        self._pending = None
+        c3, vel, acc = self._shifted_plan_state(s, self.dcm_error(s))
+        first = "right" if step.footstep.side == "left" else "left"
+        kwargs = dict(com_vel=vel, com_acc=acc, zmp0=s.zmp_ref, first=first, t0=t, initial_hold=0.0,
+                      initial_ds=self.config.double_support_s, preview=p.preview,
+                      steps_before=p.steps_before + adj.step + 1)
+        try:
+            self.pattern = WalkingPattern(self.config, feet["left"], feet["right"], c3, goal, **kwargs)
+        except ValueError:  # no admissible plan from this (wide or narrow) stance: first square the feet up
+            self.pattern = WalkingPattern(self.config, feet["left"], feet["right"], c3, goal,
+                                          footsteps=self._square_up(feet, step.footstep.side, goal), **kwargs)
+        self.adjustments.append((t, p.steps_before + adj.step, adj.target.copy()))
+
+    def _shifted_plan_state(self, s: GaitSample, error: NDArray[np.float64]):
+        """The CoM state a replan starts from: the plan's, moved by the DCM error (its velocity and acceleration
+        kept): its DCM is the measured one, and the new plan starts smooth (a preview from the measured velocity
+        would answer a velocity error with a ZMP spike no foot can make)."""
+        c3 = s.com.copy()
+        c3[:2] += error
+        c3[2] = self.pattern.com_height
+        return c3, s.com_vel[:2].copy(), s.com_acc[:2].copy()
+
+    def _square_up(self, feet: dict[str, NDArray[np.float64]], landed: str, goal: Pose2D) -> list[Footstep]:
+        """One step of the other foot to stand beside the ``landed`` one at the step width, then the plan from
+        there to ``goal`` (none if it has none)."""
+        width = self.config.footsteps.step_width
+        other = "right" if landed == "left" else "left"
+        f = feet[landed]
+        stance = Pose2D(float(f[0]), float(f[1]), float(f[3]))
+        beside = Footstep(other, stance.compose(0.0, -width if landed == "left" else width))
+        pair = {landed: stance, other: beside.pose}
+        try:
+            rest = plan_footsteps(pair["left"], pair["right"], goal, self.config.footsteps, first=landed)
+        except ValueError:
+            rest = []
+        return [beside, *rest]
+
     def update(self, t: float) -> GaitSample:
         """Set the controller's references for time ``t`` and return the gait sample used."""
+        if self._adjusted is not None and t >= self.pattern.steps[self._adjusted.step].t_touchdown:
+            self._replan_after_adjusted_landing(t)
         if self._pending is not None and t >= self._pending.t0:
             self.pattern, self._pending = self._pending, None
         s = self.pattern.sample(t)
+        if self.step_adjustment is not None and s.phase == "single" and t >= self._next_check:
+            self._adjust_landing(t, s)
         c = self.controller
         if isinstance(c.com, DCMTask):
             c.com.set_plan(s.com, s.com_vel, s.com_acc, s.zmp_ref, self.support_polygon(s))
@@ -147,6 +308,12 @@ class GaitTracker:
             vel, acc = np.zeros(6), np.zeros(6)  # [x y z yaw] rates -> twist [v; omega], omega about z
             vel[_XYZ_YAW] = state.vel
             acc[_XYZ_YAW] = state.acc
+            if self._adjusted is not None and not state.in_contact:  # the swing foot, landing shifted
+                dp, dv, da = self._adjusted.sample(t)
+                pose = pose.copy()
+                pose[:2] += dp
+                vel[:2] += dv
+                acc[:2] += da
             task.set_reference(pin.SE3(rz(yaw), pose[:3].copy()), vel, acc, check=False)
             soles.append(Pose2D(float(pose[0]), float(pose[1]), yaw))
         c.pelvis.set_reference(rz(midpoint(*soles).yaw), check=False)  # the feet's mean heading

@@ -11,7 +11,9 @@ Every type is built for its flag, so that its error names the flag and what it a
 * :func:`seed_list` (``1-40``, ``0,3,7-9``), :func:`dataset_id` (a Minari id ``[namespace/]name-vN``);
 * :func:`argtype`: any ``str -> value`` function raising ``ValueError`` as such a type (argparse itself hides the
   message of a ``ValueError``);
-* flag groups: :func:`add_perturbation_args` / :func:`perturbation_from_args` (``--perturb`` presets,
+* flag groups: :func:`add_push_schedule_args` / :func:`push_schedule_from_args` (a scripted run's pushes,
+  :class:`~g1_locomanip_env.config.PushSchedule`), :func:`add_perturbation_args` / :func:`perturbation_from_args`
+  (``--perturb`` presets,
   :data:`PERTURB_PRESETS`, and the :class:`~g1_locomanip_env.Perturbation` flags), :func:`add_residual_args` /
   :func:`residual_scales_from_args` (:class:`~g1_locomanip_env.ResidualScales`), and :func:`perturbation_dict`
   (a perturbation as JSON);
@@ -28,13 +30,15 @@ from dataclasses import fields
 from pathlib import Path
 from typing import Any, TypeVar
 
-from g1_locomanip_env.config import Perturbation
+from g1_locomanip_env.config import Perturbation, PushSchedule
 from g1_locomanip_env.layers import ResidualScales
 from g1_locomanip_env.scenarios import push_direction_deg
 
 __all__ = [
     "PERTURB_PRESETS",
+    "PUSH_WHILE",
     "add_perturbation_args",
+    "add_push_schedule_args",
     "add_residual_args",
     "argtype",
     "dataset_id",
@@ -45,6 +49,9 @@ __all__ = [
     "perturbation_from_args",
     "positive_float",
     "positive_int",
+    "push_direction",
+    "push_schedule_dict",
+    "push_schedule_from_args",
     "residual_scales_from_args",
     "seed_list",
     "write_json",
@@ -233,6 +240,44 @@ def perturbation_from_args(args: argparse.Namespace) -> Perturbation:
         if value != getattr(_NO_PERTURBATION, field_name):
             values[field_name] = value
     return Perturbation(**values)
+
+
+PUSH_WHILE = ("carrying", "always")
+
+
+def add_push_schedule_args(parser: argparse.ArgumentParser, *, carrying: bool = False) -> None:
+    """The :class:`PushSchedule` flags of a scripted run (defaults: no pushes); ``carrying`` adds
+    ``--push-while carrying|always`` (default carrying). Read them with :func:`push_schedule_from_args`."""
+    d = PushSchedule()
+    group = parser.add_argument_group("pushes on the pelvis (random times and directions drawn from --seed)")
+    group.add_argument("--push-newtons", type=non_negative_float("--push-newtons"), default=d.force_n, metavar="N",
+                       help="horizontal pushes this strong (default 0: none)")
+    group.add_argument("--push-seconds", type=positive_float("--push-seconds"), default=d.duration_s, metavar="S",
+                       help=f"duration of each push (default {d.duration_s:g})")
+    group.add_argument("--push-every", type=positive_float("--push-every"), default=d.every_s, metavar="S",
+                       help=f"seconds between pushes, the first after a random 0.5-1 of it (default {d.every_s:g})")
+    group.add_argument("--push-at", type=non_negative_float("--push-at"), nargs="+", default=None, metavar="T",
+                       help="push onsets in s of simulated time, instead of --push-every")
+    group.add_argument("--push-direction", type=push_direction, default=None,
+                       help="lateral, sagittal or degrees from +x towards +y (default: drawn per push)")
+    if carrying:
+        group.add_argument("--push-while", choices=PUSH_WHILE, default="carrying",
+                           help="push only while the object is held (default; the period counted from the grasp) "
+                                "or from the start")
+
+
+def push_schedule_from_args(args: argparse.Namespace) -> PushSchedule:
+    """The :class:`PushSchedule` of the flags added by :func:`add_push_schedule_args`."""
+    direction = None if args.push_direction is None else push_direction_deg(args.push_direction)
+    times = tuple(sorted(args.push_at)) if args.push_at else ()
+    return PushSchedule(force_n=args.push_newtons, duration_s=args.push_seconds, every_s=args.push_every,
+                        times_s=times, direction_deg=direction,
+                        while_held=getattr(args, "push_while", "always") == "carrying")
+
+
+def push_schedule_dict(p: PushSchedule) -> dict[str, Any]:
+    """JSON-ready fields of a :class:`PushSchedule`."""
+    return {f.name: list(v) if isinstance(v := getattr(p, f.name), tuple) else v for f in fields(p)}
 
 
 def perturbation_dict(p: Perturbation) -> dict[str, Any]:

@@ -14,15 +14,27 @@ from controllers.robot_description import ACTUATED_JOINTS, MOTOR_ARMATURE, STAND
 
 __all__ = [
     "Perturbation",
+    "PushSchedule",
     "RewardConfig",
     "SceneConfig",
     "SceneRandomization",
     "SimConfig",
     "StandPose",
     "TableConfig",
+    "LAYOUTS",
+    "LAYOUT_CHOICES",
     "TaskCriteria",
+    "choose_layout",
     "episode_scene",
+    "layout_scene",
 ]
+
+#: Where the place table stands (:func:`layout_scene`): ``side`` beside the pick table (the nominal scene: both
+#: tables ahead, the robot places facing +x); ``backward`` behind the robot's start (the seed document's capstone:
+#: the robot backs away from the pick table with the object, turns round and places facing -x). ``random`` (for
+#: the functions that take a layout name) draws one of them per episode seed (:func:`choose_layout`).
+LAYOUTS: tuple[str, ...] = ("side", "backward")
+LAYOUT_CHOICES: tuple[str, ...] = (*LAYOUTS, "random")
 
 
 def _check_positive(name: str, *values: float) -> None:
@@ -72,6 +84,9 @@ class SceneConfig:
     object_mass_kg: float = 0.5
     #: Where the object should be placed on the place table, xy in the world.
     place_target_xy_m: tuple[float, float] = (1.08, -0.45)
+    #: Heading of the robot placing the object (deg from +x towards +y): the place table's side the robot works
+    #: from. 0: the table is ahead, like the pick table; 180: behind the robot's start (:func:`layout_scene`).
+    place_heading_deg: float = 0.0
     #: Sliding friction coefficients (MuJoCo takes the larger of the two geoms in contact).
     floor_friction: float = 1.0
     table_friction: float = 0.8
@@ -81,6 +96,8 @@ class SceneConfig:
         _check_positive("SceneConfig.object_half_size_m", *self.object_half_size_m)
         _check_positive("SceneConfig.object_mass_kg", self.object_mass_kg)
         _check_positive("SceneConfig friction", self.floor_friction, self.table_friction, self.object_friction)
+        if not math.isfinite(self.place_heading_deg):
+            raise ValueError(f"SceneConfig.place_heading_deg must be finite, got {self.place_heading_deg}")
         for name, table, xy in (
             ("object_xy_m", self.pick_table, self.object_xy_m),
             ("place_target_xy_m", self.place_table, self.place_target_xy_m),
@@ -131,6 +148,35 @@ class SceneRandomization:
 
 
 @dataclass(frozen=True, kw_only=True)
+class PushSchedule:
+    """Horizontal pushes on the pelvis (:class:`~g1_locomanip_env.pushes.PelvisPushes`): each ``force_n`` for
+    ``duration_s``, towards ``direction_deg`` (world yaw; None: drawn per push), at the onsets ``times_s`` (s of
+    simulated time) or, without them, every ``every_s`` from a random fraction (0.5-1) of it. ``while_held``: only
+    while the grasp weld holds the object, the periodic schedule counted from the grasp (the env's pushes while
+    carrying)."""
+
+    force_n: float = 0.0
+    duration_s: float = 0.1
+    every_s: float = 2.5
+    times_s: tuple[float, ...] = ()
+    direction_deg: float | None = None
+    while_held: bool = False
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.force_n) and self.force_n >= 0):
+            raise ValueError(f"PushSchedule.force_n must be finite and >= 0, got {self.force_n}")
+        _check_positive("PushSchedule.duration_s/every_s", self.duration_s, self.every_s)
+        if any(not (math.isfinite(t) and t >= 0) for t in self.times_s) or list(self.times_s) != sorted(self.times_s):
+            raise ValueError(f"PushSchedule.times_s must be finite, >= 0 and increasing, got {self.times_s}")
+        if self.direction_deg is not None and not math.isfinite(self.direction_deg):
+            raise ValueError(f"PushSchedule.direction_deg must be finite or None, got {self.direction_deg}")
+
+    @property
+    def active(self) -> bool:
+        return self.force_n > 0
+
+
+@dataclass(frozen=True, kw_only=True)
 class Perturbation:
     """A harder variant of the task, applied on every reset on top of the episode's scene and not known to the
     controllers: an object of ``object_mass_kg`` (their payload model keeps the scene's mass: the expert carries a
@@ -159,6 +205,12 @@ class Perturbation:
     def active(self) -> bool:
         return self.object_mass_kg is not None or self.push_n > 0 or self.friction_scale != 1.0
 
+    @property
+    def pushes(self) -> PushSchedule:
+        """The push part: periodic pushes while the object is held."""
+        return PushSchedule(force_n=self.push_n, duration_s=self.push_s, every_s=self.push_every_s,
+                            direction_deg=self.push_direction_deg, while_held=True)
+
     def apply(self, scene: SceneConfig) -> SceneConfig:
         """The scene with the heavier object and the scaled friction."""
         k = self.friction_scale
@@ -171,6 +223,41 @@ class Perturbation:
         )
 
 
+#: Where the backward layout's place table is: its edge facing the robot (+x) this far behind the start (m), the
+#: target this far in from that edge and centred on the start line (y = 0).
+BACKWARD_TABLE_EDGE_X_M = -0.40
+BACKWARD_TARGET_INSET_M = 0.08
+_LAYOUT_STREAM = 0x1A7  # the random layout's stream, apart from the scene's (default_rng(seed))
+
+
+def layout_scene(scene: SceneConfig, layout: str) -> SceneConfig:
+    """``scene`` with its place table (size and height kept) and target where ``layout`` (one of :data:`LAYOUTS`)
+    puts them: ``side`` leaves the scene as it is; ``backward`` moves the table behind the robot's start, its
+    long side facing the start, the target on the start line, to be placed facing -x (``place_heading_deg``
+    180): the carry backs away from the pick table and turns round."""
+    if layout not in LAYOUTS:
+        raise ValueError(f"layout must be one of {list(LAYOUTS)}, got {layout!r}")
+    if layout == "side":
+        return scene
+    table = scene.place_table
+    table = replace(table, near_edge_x_m=BACKWARD_TABLE_EDGE_X_M - table.depth_m, center_y_m=0.0)
+    target = (BACKWARD_TABLE_EDGE_X_M - BACKWARD_TARGET_INSET_M, 0.0)
+    return replace(scene, place_table=table, place_target_xy_m=target, place_heading_deg=180.0)
+
+
+def choose_layout(layout: str, seed: int | None) -> str:
+    """The layout of episode ``seed``: ``layout`` itself, or for ``random`` one of :data:`LAYOUTS` drawn from the
+    seed (a stream of its own: the scene randomisation's draws do not change; seed 0, the nominal scene, and
+    ``None`` take ``side``)."""
+    if layout not in LAYOUT_CHOICES:
+        raise ValueError(f"layout must be one of {list(LAYOUT_CHOICES)}, got {layout!r}")
+    if layout != "random":
+        return layout
+    if not seed:
+        return LAYOUTS[0]
+    return LAYOUTS[int(np.random.default_rng([int(seed), _LAYOUT_STREAM]).integers(len(LAYOUTS)))]
+
+
 def episode_scene(
     base: SceneConfig,
     seed: int | None = None,
@@ -178,10 +265,13 @@ def episode_scene(
     randomization: SceneRandomization | None = None,
     object_mass_kg: float | None = None,
     perturbation: Perturbation | None = None,
+    layout: str = "side",
 ) -> tuple[SceneConfig, float]:
-    """The scene of one episode and the object mass the controllers believe: ``base``, drawn from ``seed`` by
-    ``randomization`` (None: ``base`` itself), with ``object_mass_kg`` replacing the object's mass, then made harder
-    by ``perturbation`` (which the controllers are not told of: the believed mass is the scene's before it)."""
+    """The scene of one episode and the object mass the controllers believe: ``base`` in the episode's
+    ``layout`` (:func:`choose_layout`, :func:`layout_scene`), drawn from ``seed`` by ``randomization`` (None:
+    as it is), with ``object_mass_kg`` replacing the object's mass, then made harder by ``perturbation`` (which
+    the controllers are not told of: the believed mass is the scene's before it)."""
+    base = layout_scene(base, choose_layout(layout, seed))
     scene = base if randomization is None else randomization.sample(base, seed)
     if object_mass_kg is not None:
         scene = replace(scene, object_mass_kg=float(object_mass_kg))

@@ -89,11 +89,14 @@ be a function of the seed and the actions (Gymnasium's checker tests exactly tha
 The ``stand`` keyframe: knees slightly bent, feet on the floor, the box on the pick table, the grasp weld off.
 With ``randomize_scene``, ``reset(seed=s)`` draws the scene (:class:`SceneRandomization`; seed 0 is nominal);
 ``options={"object_mass_kg": m}`` overrides the object's mass; ``perturbation`` (:class:`Perturbation`) makes the
-task harder on every reset.
+task harder on every reset. ``layout`` puts the place table beside the pick table (``"side"``, the default),
+behind the robot's start (``"backward"``: the expert backs away from the pick table with the object and turns
+round to place it) or draws one of the two per reset (``"random"``: from the scene seed; seed 0 is ``side``).
 
 ## Arguments
 ``render_mode`` (None or "rgb_array"), ``action_mode``, ``control_dt`` (s, a multiple of the 2 ms physics
-timestep), ``scene``, ``sim`` (:class:`SimConfig`), ``randomize_scene``, ``randomization``, ``perturbation``,
+timestep), ``scene``, ``sim`` (:class:`SimConfig`), ``layout``, ``randomize_scene``, ``randomization``,
+``perturbation``,
 ``residual_scales``, ``task_ranges``, ``fsm_config``, ``rewards``, ``criteria`` (:class:`TaskCriteria`),
 ``width``/``height``/``camera`` of rendered frames, ``fall_height_m``, ``drop_height_m`` (replaces
 ``criteria.drop_height_m`` when given), ``qp_timing``.
@@ -124,12 +127,14 @@ from controllers.qp import FALLBACKS
 from controllers.robot_model import G1WholeBodyModel
 from controllers.timing import ENV
 from g1_locomanip_env.config import (
+    LAYOUT_CHOICES,
     Perturbation,
     RewardConfig,
     SceneConfig,
     SceneRandomization,
     SimConfig,
     TaskCriteria,
+    choose_layout,
     episode_scene,
 )
 from g1_locomanip_env.governor import GovernorConfig
@@ -164,6 +169,7 @@ class G1LocoManipEnv(gym.Env):
         camera: str = "track",
         fall_height_m: float = 0.5,
         drop_height_m: float | None = None,
+        layout: str = "side",
         randomize_scene: bool = False,
         randomization: SceneRandomization | None = None,
         perturbation: Perturbation | None = None,
@@ -179,6 +185,8 @@ class G1LocoManipEnv(gym.Env):
             raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}, got {render_mode!r}")
         if action_mode not in ACTION_MODES:
             raise ValueError(f"action_mode must be one of {list(ACTION_MODES)}, got {action_mode!r}")
+        if layout not in LAYOUT_CHOICES:
+            raise ValueError(f"layout must be one of {list(LAYOUT_CHOICES)}, got {layout!r}")
         for name, value, cls in (
             ("scene", scene, SceneConfig),
             ("sim", sim, SimConfig),
@@ -202,6 +210,8 @@ class G1LocoManipEnv(gym.Env):
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
                 raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
         self.nominal_scene = scene or SceneConfig()
+        self.layout = layout
+        self.layout_name = choose_layout(layout, 0)  # the present episode's
         self.randomize_scene = bool(randomize_scene)
         self.randomization = randomization or SceneRandomization()
         self.perturbation = perturbation or Perturbation()
@@ -216,7 +226,7 @@ class G1LocoManipEnv(gym.Env):
             raise ValueError(
                 f"control_dt must be a positive multiple of the physics timestep {timestep} s, got {control_dt!r}"
             )
-        scene0, _ = episode_scene(self.nominal_scene, perturbation=self.perturbation)
+        scene0, _ = episode_scene(self.nominal_scene, perturbation=self.perturbation, layout=self.layout_name)
         self.sim = G1Sim(scene0, sim, fall_height_m=fall_height_m)
         if camera not in self.sim.cameras:
             raise ValueError(f"camera must be one of {self.sim.cameras}, got {camera!r}")
@@ -299,12 +309,17 @@ class G1LocoManipEnv(gym.Env):
         if self.randomize_scene:
             # an unseeded reset (a vector env's auto-reset) draws the next scene from the env's own generator
             scene_seed = seed if seed is not None else int(self.np_random.integers(1, 2**31))
+        layout_seed = scene_seed
+        if self.layout == "random" and layout_seed is None:  # a fixed scene: the layout from the env's generator
+            layout_seed = int(self.np_random.integers(1, 2**31))
+        self.layout_name = choose_layout(self.layout, layout_seed)
         scene, believed = episode_scene(
             self.nominal_scene,
             scene_seed,
             randomization=self.randomization if self.randomize_scene else None,
             object_mass_kg=mass,
             perturbation=self.perturbation,
+            layout=self.layout_name,
         )
         self.sim.reset(scene, believed_object_mass_kg=believed)
         self._pushes.reset(np.random.default_rng(self.np_random.integers(2**63)))

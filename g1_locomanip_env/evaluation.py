@@ -24,7 +24,7 @@ import numpy as np
 
 from controllers.qp import FALLBACKS
 from g1_locomanip_env.cli import perturbation_dict
-from g1_locomanip_env.config import Perturbation
+from g1_locomanip_env.config import LAYOUT_CHOICES, Perturbation
 from g1_locomanip_env.env import ACTION_MODES
 from g1_locomanip_env.layers import ResidualScales
 from g1_locomanip_env.parallel import run_parallel
@@ -48,12 +48,14 @@ __all__ = [
 @dataclass(frozen=True, kw_only=True)
 class EvalConfig:
     """The env every policy is evaluated on: ``action_mode``, ``perturbation``, ``residual_scales`` (residual
-    mode) and ``max_steps`` (truncate episodes after this many steps; None: the env's 3000-step limit)."""
+    mode), ``max_steps`` (truncate episodes after this many steps; None: the env's 3000-step limit) and the
+    scenes' ``layout`` (:data:`~g1_locomanip_env.config.LAYOUT_CHOICES`)."""
 
     action_mode: str = "residual"
     perturbation: Perturbation = field(default_factory=Perturbation)
     residual_scales: ResidualScales = field(default_factory=ResidualScales)
     max_steps: int | None = None
+    layout: str = "side"
 
     def __post_init__(self) -> None:
         if self.action_mode not in ACTION_MODES:
@@ -65,10 +67,13 @@ class EvalConfig:
         if self.max_steps is not None and (isinstance(self.max_steps, bool) or not isinstance(self.max_steps, int)
                                            or self.max_steps < 1):
             raise ValueError(f"EvalConfig.max_steps must be an integer >= 1 or None, got {self.max_steps!r}")
+        if self.layout not in LAYOUT_CHOICES:
+            raise ValueError(f"EvalConfig.layout must be one of {list(LAYOUT_CHOICES)}, got {self.layout!r}")
 
     def to_json(self) -> dict[str, Any]:
-        """The JSON fields of the evaluation output: perturbation, residual scales."""
-        return {"perturbation": perturbation_dict(self.perturbation), "residual_scales": asdict(self.residual_scales)}
+        """The JSON fields of the evaluation output: perturbation, residual scales, layout."""
+        return {"perturbation": perturbation_dict(self.perturbation), "residual_scales": asdict(self.residual_scales),
+                "layout": self.layout}
 
 
 def episode_record(s: EpisodeSummary) -> dict[str, Any]:
@@ -109,6 +114,8 @@ def _env(config: EvalConfig):
     key = ("env", config)
     if key not in _CACHE:
         extra = {"residual_scales": config.residual_scales} if config.action_mode == "residual" else {}
+        if config.layout != "side":
+            extra["layout"] = config.layout
         factory = make_env(config.action_mode, config.perturbation, seeds="consecutive",
                            max_episode_steps=config.max_steps, monitor=False, **extra)
         _CACHE[key] = factory()

@@ -5,6 +5,8 @@ robot model expect it updated there (:meth:`G1Sim.read_state`)."""
 
 from __future__ import annotations
 
+import math
+
 import mujoco
 import numpy as np
 from numpy.typing import NDArray
@@ -128,7 +130,8 @@ def object_weight_n(sim: G1Sim, *, believed: bool = False) -> float:
 
 
 def task_geometry(sim: G1Sim) -> TaskGeometry:
-    """The episode's geometry from the simulator (privileged): object pose and size, target, surface heights."""
+    """The episode's geometry from the simulator (privileged): object pose and size, target, the heading to place
+    it from, surface heights."""
     scene, data, h = sim.scene, sim.data, sim.handles
     return TaskGeometry(
         object_position=tuple(float(v) for v in data.xpos[h.object_body]),
@@ -136,6 +139,7 @@ def task_geometry(sim: G1Sim) -> TaskGeometry:
         place_target_xy=tuple(float(v) for v in scene.place_target_xy_m),
         place_surface_z=float(scene.place_table.height_m),
         pick_surface_z=float(scene.pick_table.height_m),
+        place_heading=math.radians(scene.place_heading_deg),
     )
 
 

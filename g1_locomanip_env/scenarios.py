@@ -22,14 +22,22 @@ from controllers.expert import Phase
 from controllers.frames import feet_midpoint, planar_pose
 from controllers.gait import GaitConfig
 from controllers.ik import whole_body_ik
-from controllers.locomotion import GaitTracker, sole_pose4
+from controllers.locomotion import STEP_ADJUSTMENT, GaitTracker, StepAdjustment, sole_pose4
 from controllers.qp import QPConfig
 from controllers.robot_description import HANDS
 from controllers.trajectory import QuinticSegment, SO3Path
 from controllers.wbc import WbcConfig, WholeBodyController
-from g1_locomanip_env.config import SceneConfig, SceneRandomization, TaskCriteria, episode_scene
+from g1_locomanip_env.config import (
+    PushSchedule,
+    SceneConfig,
+    SceneRandomization,
+    TaskCriteria,
+    choose_layout,
+    episode_scene,
+)
 from g1_locomanip_env.expert import LocoManipExpert
 from g1_locomanip_env.measure import read_foot_contacts
+from g1_locomanip_env.pushes import PelvisPushes
 from g1_locomanip_env.sim import G1Sim
 from g1_locomanip_env.status import task_status
 from g1_locomanip_env.wbc_loop import WbcLoop
@@ -380,10 +388,13 @@ def run_walk(
     video: Path | None = None,
     settle_s: float = 1.0,
     gait: GaitConfig | None = None,
+    pushes: PushSchedule | None = None,
+    step_adjustment: StepAdjustment | None = STEP_ADJUSTMENT,
 ) -> dict:
     """Walk ``distance`` m in ``direction`` (in the start frame) while turning ``turn_deg``, stop in double
     support and settle for ``settle_s``. ``step_length`` (m per step) sets the limit for the chosen direction.
-    The walk is on open floor (:func:`open_floor_scene`).
+    The walk is on open floor (:func:`open_floor_scene`). ``pushes`` push the pelvis on the way (random times and
+    directions drawn from ``seed``; the JSON lists them).
 
     ZMP is measured from MuJoCo's foot-floor contact forces (centre of pressure) against the hull of the soles
     of the feet touching the floor, on the ticks the feet carry at least half the robot's weight (the first few
@@ -406,7 +417,7 @@ def run_walk(
             raise ValueError(f"step_length must be finite and > 0, got {step_length}")
         field = {"forward": "step_length", "backward": "back_step_length"}.get(direction, "side_step_length")
         gait = replace(gait, footsteps=replace(gait.footsteps, **{field: step_length}))
-    tracker = GaitTracker(controller, gait)
+    tracker = GaitTracker(controller, gait, step_adjustment=step_adjustment)
     recorder = _Recorder(sim, video)
     robot = controller.robot
     start = feet_midpoint(robot)
@@ -422,12 +433,15 @@ def run_walk(
     def references(k: int) -> None:
         com_ref[:] = tracker.update(k * dt).com
 
+    pusher = _pusher(pushes, seed)
+
     def measure(k: int) -> None:
         com_err[k] = np.linalg.norm(robot.com(robot.q) - com_ref)
         arm_drift[k] = np.linalg.norm(_hands_in_pelvis(robot) - hands0, axis=1).max()
         reading = read_foot_contacts(sim)
         if reading.normal_force_n >= 0.5 * weight:
             zmp_margin[k] = reading.margin_m
+        pusher.apply(sim)
 
     fell, ticks, wall = _closed_loop(sim, loop, recorder, n_ticks, before=references, after=measure)
     com_err_max, arm_drift = float(np.max(com_err[:ticks])), float(np.max(arm_drift[:ticks]))
@@ -445,9 +459,10 @@ def run_walk(
         - gait.final_settle_s,
         1e-9,
     )
+    final = tracker.pattern  # the walk's last plan (a shifted landing replans the rest of the walk)
     metrics = {
         "steps_taken": sample.step_index,
-        "steps_planned": pattern.n_steps,
+        "steps_planned": final.steps_before + final.n_steps,
         "distance_m": float(np.hypot(end.x - start.x, end.y - start.y)),
         "final_pose_error_m": final_error,
         "final_yaw_error_deg": yaw_error,
@@ -458,15 +473,37 @@ def run_walk(
         "com_tracking_error_max_m": com_err_max,
         "direction": direction,
         "turn_deg": turn_deg,
+        "pushes": _push_log(pusher),
+        "step_adjustments": _adjustment_log(tracker.adjustments),
     }
     success = (
         not fell
-        and sample.step_index == pattern.n_steps
+        and sample.step_index == final.steps_before + final.n_steps
         and final_error < 0.05
         and yaw_error < 5.0
-        and zmp_margin > 0.0
+        and (zmp_margin > 0.0 or bool(pusher.log))  # a push may take the ZMP to the sole's edge: the ankle at work
     )
     return _shared("walk", seed, solver, sim, loop, wall, success, fell, metrics)
+
+
+def _pusher(pushes: PushSchedule | None, seed: int) -> PelvisPushes:
+    """The pushes of a run, their random times and directions from the run's seed (a stream of their own)."""
+    pusher = PelvisPushes(pushes or PushSchedule())
+    pusher.reset(np.random.default_rng([int(seed), _PUSH_STREAM]))
+    return pusher
+
+
+_PUSH_STREAM = 0x9054
+
+
+def _push_log(pusher: PelvisPushes) -> list[dict]:
+    s = pusher.schedule
+    return [{"t_s": round(t, 6), "direction_deg": round(deg, 6), "force_n": s.force_n, "duration_s": s.duration_s}
+            for t, deg in pusher.log]
+
+
+def _adjustment_log(adjustments) -> list[dict]:
+    return [{"t_s": round(t, 6), "step": i, "shift_m": [float(v) for v in d]} for t, i, d in adjustments]
 
 
 def _hands_in_pelvis(robot) -> np.ndarray:
@@ -484,12 +521,17 @@ def run_capstone(
     plots: Path | None = None,
     max_seconds: float = 90.0,
     criteria: TaskCriteria | None = None,
+    layout: str = "side",
+    pushes: PushSchedule | None = None,
 ) -> dict:
     """The loco-manipulation task end to end under the scripted expert (state machine + gait + QP): walk to the
     table, reach, grasp (weld), lift, carry to the place table, place, release, step back.
 
     The scene is drawn from ``seed`` (:class:`~g1_locomanip_env.config.SceneRandomization`; seed 0, or
-    ``nominal``, is the nominal scene), ``object_mass`` (kg) overrides its mass. The run ends when the state machine
+    ``nominal``, is the nominal scene) in ``layout`` (:data:`~g1_locomanip_env.config.LAYOUT_CHOICES`: the place
+    table beside the pick table, behind the start, or either drawn from the seed), ``object_mass`` (kg) overrides
+    its mass. ``pushes`` push the pelvis (random times and directions drawn from ``seed``; e.g. ``while_held``: while
+    the object is carried); the JSON lists them. The run ends when the state machine
     is DONE or FAILED, at a fall, or after ``max_seconds``; ``success`` is the task status's at the end
     (:func:`~g1_locomanip_env.status.task_status`: placed after a lift, the robot stepped back, nothing dropped, no
     fall), measured every 20 ms like the env's.
@@ -499,13 +541,15 @@ def run_capstone(
     if not (math.isfinite(max_seconds) and max_seconds > 0):
         raise ValueError(f"max_seconds must be finite and > 0, got {max_seconds}")
     criteria = criteria or TaskCriteria()
+    layout = choose_layout(layout, seed)
     scene, _ = episode_scene(SceneConfig(), seed, randomization=None if nominal else SceneRandomization(),
-                             object_mass_kg=object_mass)
+                             object_mass_kg=object_mass, layout=layout)
     sim = G1Sim(scene)
     sim.yardstick_every = 500  # bare mj_step samples across the run (the JSON's bare_mj_step_ms)
     expert = LocoManipExpert(sim, solver=solver)
     # multiples of 16: the video encoder takes them as they are
     recorder = _Recorder(sim, video, camera="capstone", size=(768, 576))
+    pusher = _pusher(pushes, seed)
     robot, dt = sim.robot, sim.timestep
     n_ticks = round(max_seconds / dt)
     status_every = round(0.02 / dt)  # the task status at the env's 50 Hz
@@ -513,6 +557,7 @@ def run_capstone(
     obj = sim.handles.object_body
     status = task_status(sim, criteria, expert.fsm_config)
     lift, drift = 0.0, 0.0
+    carry_back, carry_at = 0.0, None  # distance walked backward with the object; where the last sample stood
     hands0: np.ndarray | None = None
     fell = False
     t_wall = time.perf_counter()
@@ -533,9 +578,16 @@ def run_capstone(
             hands0 = None
         if k % status_every == 0:
             status = task_status(sim, criteria, expert.fsm_config, status)
+            if expert.phase is Phase.WALK_WITH_OBJECT:  # backward: against the heading the robot has
+                here = feet_midpoint(robot)
+                if carry_at is not None:
+                    d = here.xy - carry_at.xy
+                    carry_back += max(0.0, -float(d @ [np.cos(here.yaw), np.sin(here.yaw)]))
+                carry_at = here
         if log is not None:
             log.record(k, sim, expert, sol)
         recorder.maybe_capture(k)
+        pusher.apply(sim)
         sim.step_physics()
         if sim.fallen():
             fell = True
@@ -551,6 +603,8 @@ def run_capstone(
         reason = None
     elif fsm.failure_reason is not None:
         reason = fsm.failure_reason
+    elif fell:  # between two of the state machine's checks
+        reason = f"robot fell (phase {fsm.phase.name})"
     elif fsm.phase is not Phase.DONE:
         reason = f"episode limit of {max_seconds:.0f} s reached in {fsm.phase.name}"
     else:
@@ -563,11 +617,15 @@ def run_capstone(
         "placement_error_m": status.placement_error_m,
         "hand_reach_error_m": fsm.grasp_error_m,
         "arm_drift_max_m": drift,
+        "carry_backward_m": carry_back,
+        "pushes": _push_log(pusher),
+        "step_adjustments": _adjustment_log(expert.step_adjustments),
         "steps_taken": expert.steps_taken,
         "object_mass_kg": sim.object_mass_kg,
         "grasp_com_shift_m": None if expert.grasp_com_shift_m is None else expert.grasp_com_shift_m.tolist(),
         "object_final_position_m": status.object_position.tolist(),
         "place_surface_z_m": float(sim.scene.place_table.height_m),
+        "layout": layout,
         "stage": status.stage,
         "retreat_m": status.retreat_m,
         "real_time_factor": sim.time / wall if wall > 0 else None,

@@ -41,6 +41,7 @@ from g1_locomanip_env.cli import (  # noqa: E402
     residual_scales_from_args,
     write_json,
 )
+from g1_locomanip_env.config import LAYOUT_CHOICES  # noqa: E402
 from g1_locomanip_env.evaluation import (  # noqa: E402
     EvalConfig,
     evaluate,
@@ -70,6 +71,9 @@ def main(argv: list[str] | None = None) -> int:
                         help="truncate episodes after N steps (default: the env's 3000-step time limit)")
     parser.add_argument("--workers", type=positive_int("--workers"), default=2,
                         help="parallel processes, one core each (default 2; 1: in this process)")
+    parser.add_argument("--layout", choices=list(LAYOUT_CHOICES), default=d.layout,
+                        help="the place table beside the pick table (default), behind the start, or either drawn "
+                             "from the episode's seed")
     parser.add_argument("--json", type=Path, default=None, help="write the results here")
     parser.add_argument("--plot", type=Path, default=None, help="bar chart of the success rates (PNG)")
     add_perturbation_args(parser)
@@ -77,7 +81,8 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         config = EvalConfig(action_mode=args.action_mode, perturbation=perturbation_from_args(args),
-                            residual_scales=residual_scales_from_args(args), max_steps=args.max_steps)
+                            residual_scales=residual_scales_from_args(args), max_steps=args.max_steps,
+                            layout=args.layout)
     except ValueError as exc:
         parser.error(str(exc))
     labels = list(dict.fromkeys(args.policy))  # a policy named twice is evaluated once

@@ -4,11 +4,15 @@
         --push-direction lateral --seed 0 --json out.json [--video out.mp4] [--solver proxsuite|osqp]
     python scripts/run_scenario.py reach --hand left --target-offset 0.1 0.05 0.1 --seed 0 --json out.json
     python scripts/run_scenario.py walk --distance 2 --direction forward --turn-deg 0 --step-length 0.16 \
-        --seed 0 --json out.json [--video out.mp4]
-    python scripts/run_scenario.py capstone --seed 0 [--nominal] [--object-mass 0.5] --json out.json \
-        [--video out.mp4] [--plots DIR]
+        --seed 0 --json out.json [--video out.mp4] [--push-newtons 30 --push-every 2.5 | --push-at 3 5.5]
+    python scripts/run_scenario.py capstone --seed 0 [--nominal] [--object-mass 0.5] [--layout side|backward|random] \
+        --json out.json [--video out.mp4] [--plots DIR] [--push-newtons 40 --push-seconds 0.1 --push-every 2.5 \
+        [--push-direction DEG] [--push-while carrying|always]]
 
-The capstone prints a metrics table (the JSON goes to --json); the others print their JSON.
+The capstone prints a metrics table (the JSON goes to --json); the others print their JSON. Walk and capstone take
+push schedules: pushes of --push-newtons for --push-seconds, every --push-every s (random times and, without
+--push-direction, random directions, drawn from --seed) or at the --push-at onsets; in the capstone only while the
+object is carried unless --push-while always. The JSON's metrics list the pushes applied.
 
 The exit code is 0 whether or not the scenario succeeded (``success`` in the JSON); non-zero only on an error.
 """
@@ -22,7 +26,8 @@ from pathlib import Path
 
 from controllers.solvers import SOLVERS
 from controllers.timing import format_stage_table
-from g1_locomanip_env.cli import push_direction
+from g1_locomanip_env.cli import add_push_schedule_args, push_direction, push_schedule_from_args
+from g1_locomanip_env.config import LAYOUT_CHOICES
 from g1_locomanip_env.scenarios import (
     WALK_DIRECTIONS,
     run_capstone,
@@ -70,13 +75,18 @@ def _parser() -> argparse.ArgumentParser:
     walk.add_argument("--turn-deg", type=float, default=0.0)
     walk.add_argument("--step-length", type=float, help="m per step in the chosen direction (default: gait config)")
     common(walk)
+    add_push_schedule_args(walk)
 
     cap = sub.add_parser("capstone", help="walk to the table, grasp, lift, carry, place, release, step back")
     cap.add_argument("--nominal", action="store_true", help="the nominal scene whatever the seed")
     cap.add_argument("--object-mass", type=float, help="kg (default: the scene's, randomised with the seed)")
     cap.add_argument("--plots", type=Path, help="write PNG plots into this directory")
     cap.add_argument("--max-seconds", type=float, default=90.0, help="episode limit (s of simulated time)")
+    cap.add_argument("--layout", choices=list(LAYOUT_CHOICES), default="side",
+                     help="the place table beside the pick table, behind the start (carry backward and turn), "
+                          "or either drawn from the seed")
     common(cap)
+    add_push_schedule_args(cap, carrying=True)
     return parser
 
 
@@ -101,6 +111,7 @@ def _metrics_table(result: dict) -> str:
         ("placement error", cm(m["placement_error_m"])),
         ("object dropped", str(m["object_dropped"])),
         ("arm drift while walking", cm(m["arm_drift_max_m"])),
+        ("layout / walked backward with it", f"{m['layout']} / {cm(m['carry_backward_m'])}"),
         ("steps taken", str(m["steps_taken"])),
         ("QP solve median / p99 / max", " / ".join(f"{q[k]:.3f}" for k in solve) + " ms"),
         ("tick median / p99", f"{q['tick_ms_median']:.3f} / {q['tick_ms_p99']:.3f} ms"),
@@ -148,6 +159,8 @@ def main(argv: list[str] | None = None) -> int:
                 video=args.video,
                 plots=args.plots,
                 max_seconds=args.max_seconds,
+                layout=args.layout,
+                pushes=push_schedule_from_args(args),
             )
         else:
             result = run_walk(
@@ -158,6 +171,7 @@ def main(argv: list[str] | None = None) -> int:
                 seed=args.seed,
                 solver=args.solver,
                 video=args.video,
+                pushes=push_schedule_from_args(args),
             )
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)

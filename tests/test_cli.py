@@ -154,6 +154,9 @@ def test_rl_reexports_the_flag_groups():
      "--batch-size (batch_size) must be an integer >= 2 dividing n-steps * n-envs = 60"),
     ("capstone_sweep.py", ["--seeds", "5-1"], "--seeds must be non-negative seeds and ranges"),
     ("benchmark_env.py", ["--max-steps", "0"], "--max-steps must be a positive integer"),
+    ("capstone_sweep.py", ["--layout", "behind"], "argument --layout: invalid choice: 'behind'"),
+    ("evaluate.py", ["--policy", "zero", "--layout", "up"], "argument --layout: invalid choice: 'up'"),
+    ("run_scenario.py", ["capstone", "--layout", "up"], "argument --layout: invalid choice: 'up'"),
 ])
 def test_every_script_refuses_a_bad_flag(script, argv, message, tmp_path):
     argv = [a.replace("{tmp}", str(tmp_path)) for a in argv]

@@ -87,11 +87,31 @@ def test_out_of_range_action_is_clipped():
         ({"perturbation": 3}, "perturbation must be a Perturbation"),
         ({"criteria": {"lift_m": 0.1}}, "criteria must be a TaskCriteria"),
         ({"drop_height_m": -1.0}, "drop_height_m"),
+        ({"layout": "behind"}, "layout must be one of"),
     ],
 )
 def test_invalid_arguments_raise(kwargs, match):
     with pytest.raises(ValueError, match=match):
         G1LocoManipEnv(**kwargs)
+
+
+def test_layout_argument_places_the_table_behind_the_start():
+    """``layout="backward"``: the place table behind the start in the model, the expert told to place facing -x;
+    ``"random"``: the layout follows the reset seed."""
+    from g1_locomanip_env.config import choose_layout
+
+    env = G1LocoManipEnv(layout="backward", randomize_scene=True)
+    env.reset(seed=4)
+    sim = env.sim
+    assert env.layout_name == "backward" and env.scene_config.place_heading_deg == 180.0
+    top = sim.data.geom_xpos[sim.handles.place_table_top]
+    assert top[0] < -0.4 and sim.data.site_xpos[sim.handles.place_target_site][0] < -0.4
+    assert env.layer.expert.geometry.place_heading == pytest.approx(np.pi)
+    env = G1LocoManipEnv(action_mode="torque", layout="random", randomize_scene=True)
+    for seed in (1, 2, 3, 4, 5):
+        env.reset(seed=seed)
+        assert env.layout_name == choose_layout("random", seed)
+        assert (env.scene_config.place_heading_deg == 180.0) == (env.layout_name == "backward")
 
 
 def test_drop_height_argument_sets_the_criterion():

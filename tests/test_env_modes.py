@@ -308,6 +308,21 @@ def test_nominal_capstone_end_to_end():
     assert stats.friction_violation_max_n < 1e-6 and stats.torque_limit_violation_max_nm < 1e-6
 
 
+@pytest.mark.slow
+def test_backward_layout_capstone_end_to_end():
+    """The seed document's layout on the nominal scene: the expert walks backward at least 0.5 m with the object,
+    turns round, places it on the table behind its start and steps back, with a healthy QP throughout."""
+    from g1_locomanip_env.scenarios import run_capstone
+
+    result = run_capstone(seed=0, layout="backward")
+    m = result["metrics"]
+    assert result["success"] and not result["fell"], m["failure_reason"]
+    assert m["layout"] == "backward" and m["carry_backward_m"] >= 0.5
+    assert m["placement_error_m"] < 0.05 and m["arm_drift_max_m"] < 0.02
+    assert m["object_final_position_m"][0] < -0.4  # on the table behind the start
+    assert result["qp"]["failures"] == 0 and result["eom_residual_max"] < 1e-6
+
+
 def test_unseeded_resets_draw_new_scenes_reproducibly():
     """A vector env's auto-reset has no seed: the next scene comes from the env's generator."""
 

@@ -28,17 +28,22 @@ class _KinematicWorld:
     takes ``walk_s`` and ends at its goal, the weld engages the tick after it is commanded, the object follows the
     hand while welded and rests on the target surface when its bottom reaches it."""
 
-    def __init__(self, walk_s: float = 3.0, dt: float = 0.01) -> None:
+    def __init__(self, walk_s: float = 3.0, dt: float = 0.01, geometry: TaskGeometry = GEOMETRY) -> None:
         self.dt, self.walk_s, self.t = dt, walk_s, 0.0
+        self.geometry = geometry
         self.pose = Pose2D(0.0, 0.0, 0.0)
         self.hand = np.array([0.07, 0.23, 0.69])
-        self.obj = np.array(GEOMETRY.object_position)
+        self.obj = np.array(geometry.object_position)
         self.weld, self.walk_end, self.fallen = False, None, False
         self.offset = None
 
+    def _over_target(self) -> bool:
+        return bool(np.linalg.norm(self.obj[:2] - self.geometry.place_target_xy) < 0.1)
+
     def inputs(self) -> FsmInputs:
-        surface = GEOMETRY.place_surface_z + GEOMETRY.object_half_size[2]
-        on_target = abs(self.obj[2] - surface) < 1e-3 and abs(self.obj[1] - GEOMETRY.place_target_xy[1]) < 0.1
+        g = self.geometry
+        surface = g.place_surface_z + g.object_half_size[2]
+        on_target = abs(self.obj[2] - surface) < 1e-3 and self._over_target()
         return FsmInputs(
             t=self.t,
             hand_position=self.hand.copy(),
@@ -75,8 +80,8 @@ class _KinematicWorld:
             self.hand = p
         if self.weld:
             self.obj = self.hand + self.offset
-            floor = GEOMETRY.place_surface_z + GEOMETRY.object_half_size[2]
-            if abs(self.obj[1] - GEOMETRY.place_target_xy[1]) < 0.1 and self.obj[2] < floor:
+            floor = self.geometry.place_surface_z + self.geometry.object_half_size[2]
+            if self._over_target() and self.obj[2] < floor:
                 self.obj[2] = floor  # the table holds it up: the object rests
         self.t += self.dt
 
@@ -290,3 +295,104 @@ def test_scene_randomisation_is_seeded_and_bounded():
         assert abs(s.place_target_xy_m[1] - base.place_target_xy_m[1]) <= rnd.target_xy_m
         assert abs(s.floor_friction / base.floor_friction - 1) <= rnd.friction_rel
     assert rnd.sample(base, 3, object_mass_kg=0.9).object_mass_kg == 0.9
+
+
+# ---------------------------------------------------------------------- layouts
+def _geometry(scene) -> TaskGeometry:
+    """The state machine's geometry of ``scene`` (what task_geometry reads from the simulator, object at rest)."""
+    x, y = scene.object_xy_m
+    return TaskGeometry(
+        object_position=(x, y, scene.pick_table.height_m + scene.object_half_size_m[2]),
+        object_half_size=scene.object_half_size_m,
+        place_target_xy=scene.place_target_xy_m,
+        place_surface_z=scene.place_table.height_m,
+        pick_surface_z=scene.pick_table.height_m,
+        place_heading=math.radians(scene.place_heading_deg),
+    )
+
+
+def test_backward_layout_backs_away_then_turns_round_to_place():
+    """Behind the start: the carry walks straight back from the pick table, then turns round on its way to a
+    stance that has the target ahead of it and to its left, as at the pick table; the object ends on the target."""
+    from g1_locomanip_env.config import SceneConfig, layout_scene
+
+    geometry = _geometry(layout_scene(SceneConfig(), "backward"))
+    fsm, world = LocoManipStateMachine(geometry), _KinematicWorld(geometry=geometry)
+    cmds = _run(fsm, world)
+    assert fsm.phase is Phase.DONE, fsm.failure_reason
+    c = fsm.config
+    goals = [cmd.walk_goal for cmd in cmds if cmd.walk_goal is not None]
+    assert len(goals) == 4  # to the table, back from it, to the place stance, one step back
+    table, back, place, retreat = goals
+    assert table.relative(back) == pytest.approx((-c.back_away_m, 0.0, 0.0), abs=1e-12)
+    assert abs(place.yaw) == pytest.approx(math.pi)
+    assert place.relative(Pose2D(*geometry.place_target_xy, place.yaw)) == pytest.approx(
+        (c.standoff_m, c.lateral_m, 0.0), abs=1e-12)
+    assert place.relative(retreat) == pytest.approx((-c.step_back_m, 0.0, 0.0), abs=0.02)
+    assert all(cmd.phase is Phase.WALK_WITH_OBJECT for cmd in cmds if cmd.walk_goal in (back, place))
+    assert world.obj[:2] == pytest.approx(geometry.place_target_xy, abs=1e-6)
+
+
+def test_side_layout_carries_in_one_walk():
+    fsm = LocoManipStateMachine(GEOMETRY)
+    legs = fsm.carry_legs(fsm.table_stance())
+    assert legs == [fsm.place_stance()] and legs[0].yaw == 0.0
+
+
+@pytest.mark.parametrize("layout", ["side", "backward"])
+def test_layout_geometry_is_reachable_and_apart(layout):
+    """Every randomised scene of a layout: the object and target on their tables, the tables apart, the start and
+    every stance clear of both tables with the target within the arm's reach ahead, and each walk a footstep plan
+    whose straight path keeps clear of the tables."""
+    from controllers.gait import plan_footsteps
+    from g1_locomanip_env.config import SceneConfig, SceneRandomization, episode_scene
+    from g1_locomanip_env.governor import table_distance
+
+    for seed in range(20):
+        scene, _ = episode_scene(SceneConfig(), seed, randomization=SceneRandomization(), layout=layout)
+        tables = (scene.pick_table, scene.place_table)
+        a, b = tables
+        gap_x = abs(a.center_x_m - b.center_x_m) - 0.5 * (a.depth_m + b.depth_m)
+        gap_y = abs(a.center_y_m - b.center_y_m) - 0.5 * (a.width_m + b.width_m)
+        assert max(gap_x, gap_y) > 0.15  # apart
+        assert min(table_distance(np.zeros(2), t) for t in tables) > 0.3  # the start is clear
+        fsm = LocoManipStateMachine(_geometry(scene))
+        stances = [Pose2D(0.0, 0.0, 0.0), fsm.table_stance(), *fsm.carry_legs(fsm.table_stance())]
+        for stance, target, table in ((stances[1], scene.object_xy_m, tables[0]),
+                                      (stances[-1], scene.place_target_xy_m, tables[1])):
+            dx, dy, _ = stance.relative(Pose2D(*target, 0.0))
+            assert (dx, dy) == pytest.approx((fsm.config.standoff_m, fsm.config.lateral_m), abs=1e-9)
+            assert table_distance(stance.xy, table) > 0.1
+        half = 0.5 * 0.23
+        for a, b in zip(stances, stances[1:], strict=False):
+            left, right = a.compose(0.0, half), a.compose(0.0, -half)
+            assert plan_footsteps(left, right, b)  # admissible (raises otherwise)
+            for s in np.linspace(0.0, 1.0, 21):
+                p = a.xy + s * (b.xy - a.xy)
+                assert min(table_distance(p, t) for t in tables) > 0.1, (seed, a, b, s)
+
+
+def test_random_layout_is_seeded_and_leaves_the_scene_draws_alone():
+    from g1_locomanip_env.config import (
+        LAYOUTS,
+        SceneConfig,
+        SceneRandomization,
+        choose_layout,
+        episode_scene,
+        layout_scene,
+    )
+
+    chosen = [choose_layout("random", seed) for seed in range(1, 41)]
+    assert chosen == [choose_layout("random", seed) for seed in range(1, 41)]
+    assert set(chosen) == set(LAYOUTS) and choose_layout("random", 0) == "side"
+    assert choose_layout("backward", 0) == "backward"
+    base, rnd = SceneConfig(), SceneRandomization()
+    for seed, name in zip(range(1, 41), chosen, strict=True):
+        scene, _ = episode_scene(base, seed, randomization=rnd, layout="random")
+        assert scene == rnd.sample(layout_scene(base, name), seed)
+    side = rnd.sample(base, 3)
+    back = rnd.sample(layout_scene(base, "backward"), 3)
+    assert back.object_xy_m == side.object_xy_m and back.object_mass_kg == side.object_mass_kg
+    for bad in (lambda: choose_layout("behind", 1), lambda: layout_scene(base, "random")):
+        with pytest.raises(ValueError, match="layout must be one of"):
+            bad()

@@ -27,8 +27,9 @@ def _run(args, tmp_path):
         (["stand", "--seconds", "0.5"], {"com_error_max_m", "recovered", "recovery_time_s"}),
         (["reach", "--hand", "right", "--target-offset", "0.05", "-0.05", "0.05", "--seconds", "2"],
          {"hand_error_m", "com_error_max_m"}),
-        (["walk", "--distance", "0.2"], {"steps_taken", "distance_m", "final_pose_error_m", "arm_drift_max_m",
-                                         "zmp_margin_min_m", "com_tracking_error_max_m"}),
+        (["walk", "--distance", "0.2", "--push-newtons", "20", "--push-at", "1.5", "--push-direction", "lateral"],
+         {"steps_taken", "distance_m", "final_pose_error_m", "arm_drift_max_m", "zmp_margin_min_m",
+          "com_tracking_error_max_m", "pushes", "step_adjustments"}),
     ],
 )
 def test_run_scenario_json(tmp_path, args, metrics):
@@ -37,6 +38,8 @@ def test_run_scenario_json(tmp_path, args, metrics):
     result = json.loads(out.read_text())
     assert SHARED <= set(result) and QP_KEYS <= set(result["qp"]) and metrics <= set(result["metrics"])
     assert result["scenario"] == args[0]
+    if "--push-at" in args:
+        assert result["metrics"]["pushes"] == [{"t_s": 1.5, "direction_deg": 90.0, "force_n": 20.0, "duration_s": 0.1}]
 
 
 def test_run_scenario_bad_input_is_an_error(tmp_path):
@@ -47,7 +50,7 @@ def test_run_scenario_bad_input_is_an_error(tmp_path):
 
 
 CAPSTONE_METRICS = {"phases", "failure_reason", "object_lift_height_m", "object_dropped", "placement_error_m",
-                    "hand_reach_error_m", "arm_drift_max_m", "steps_taken"}
+                    "hand_reach_error_m", "arm_drift_max_m", "steps_taken", "layout", "carry_backward_m"}
 
 
 def test_run_scenario_capstone_json_table_and_plots(tmp_path):

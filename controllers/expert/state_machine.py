@@ -16,7 +16,9 @@ Phases and their exits (each phase also has a timeout that leads to FAILED with 
                                                     the weld is commanded
     GRASP                 -> LIFT                   weld engaged, held ``grasp_hold_s``
     LIFT                  -> WALK_WITH_OBJECT       object ``lift_check_m`` above where it lay, hand settled
-    WALK_WITH_OBJECT      -> STOP_AND_STABILIZE_2   gait plan done (the object keeps its pose in the walking frame)
+    WALK_WITH_OBJECT      -> STOP_AND_STABILIZE_2   the carry's walks done (the object keeps its pose in the walking
+                                                    frame): straight to the place stance, or, when that turns the
+                                                    robot round, first straight back from the pick table
     STOP_AND_STABILIZE_2  -> PLACE                  CoM settled
     PLACE                 -> RELEASE                object resting on the target surface: the weld is released
     RELEASE               -> RETREAT                weld off for ``release_s``
@@ -25,10 +27,10 @@ Phases and their exits (each phase also has a timeout that leads to FAILED with 
     any                   -> FAILED                 fall, object dropped, or the phase's timeout
 
 Geometry (:class:`TaskGeometry`) is given once per episode: the object's pose and size on the pick table, the
-target point and the heights of the two surfaces. The grasp is from above: the hand frame goes to
-``grasp_height_m`` above the object's top; the weld keeps whatever relative pose it finds. While holding, the
-references are for the object's centre (the runner tracks a frame there), so the hand's turning, which the
-5-joint arm cannot prevent while it also positions the hand, does not move where the object goes.
+target point, the heading to place it from and the heights of the two surfaces. The grasp is from above: the hand
+frame goes to ``grasp_height_m`` above the object's top; the weld keeps whatever relative pose it finds. While
+holding, the references are for the object's centre (the runner tracks a frame there), so the hand's turning, which
+the 5-joint arm cannot prevent while it also positions the hand, does not move where the object goes.
 """
 
 from __future__ import annotations
@@ -108,6 +110,11 @@ class FsmConfig:
     retreat_up_m: float = 0.08
     retreat_up_s: float = 0.8
     step_back_m: float = 0.25
+    #: A carry whose place stance is turned more than ``back_away_turn_deg`` from the pick stance first walks
+    #: straight back ``back_away_m`` from the pick table (turning where it stands would sweep the object and the
+    #: arm through the table's edge), then turns on the way to the place stance.
+    back_away_m: float = 0.5
+    back_away_turn_deg: float = 45.0
     #: Object counts as dropped below this height when not held and not on a table (m).
     drop_height_m: float = 0.4
     #: How often a runner measures the inputs and checks the transitions (:meth:`LocoManipStateMachine.step`); the
@@ -133,7 +140,7 @@ class FsmConfig:
     def __post_init__(self) -> None:
         for name in ("idle_s", "settle_s", "settle_speed_mps", "ready_s", "reach_s", "approach_s",
                      "grasp_tolerance_m", "lift_s", "place_descent_s", "place_press_mps",
-                     "release_s", "retreat_up_s", "check_period_s"):
+                     "release_s", "retreat_up_s", "check_period_s", "back_away_m", "back_away_turn_deg"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"FsmConfig.{name} must be finite and > 0, got {value}")
@@ -147,13 +154,15 @@ class FsmConfig:
 
 @dataclass(frozen=True, kw_only=True)
 class TaskGeometry:
-    """The episode's scene as the expert knows it (privileged): world frame, tables facing the robot (+x)."""
+    """The episode's scene as the expert knows it (privileged): world frame; the pick table faces the robot's
+    start (the robot picks facing +x), the place table is worked from ``place_heading`` (rad from +x)."""
 
     object_position: tuple[float, float, float]  # centre, resting on the pick table
     object_half_size: tuple[float, float, float]
     place_target_xy: tuple[float, float]
     place_surface_z: float  # height of the place table's top
     pick_surface_z: float
+    place_heading: float = 0.0
 
     @property
     def object_top_z(self) -> float:
@@ -252,7 +261,9 @@ class LocoManipStateMachine:
         self._last_t = 0.0
         self._rest_rel: NDArray[np.float64] | None = None  # hand at rest, in the walking frame
         self._retreat_stage = 0
-        self._hold_R: NDArray[np.float64] | None = None  # hand orientation at the grasp, kept while holding
+        #: Hand orientation at the grasp relative to the walking frame, kept while holding.
+        self._hold_R: NDArray[np.float64] | None = None
+        self._carry_legs: list[Pose2D] = []  # walks of the carry still to start
 
     # ------------------------------------------------------------------ geometry
     def table_stance(self) -> Pose2D:
@@ -260,8 +271,19 @@ class LocoManipStateMachine:
         return Pose2D(g.object_position[0] - c.standoff_m, g.object_position[1] - c.lateral_m, 0.0)
 
     def place_stance(self) -> Pose2D:
+        """Where the robot stands to place: the target ``standoff_m`` ahead and ``lateral_m`` to the left of the
+        feet midpoint, facing ``place_heading``."""
         g, c = self.geometry, self.config
-        return Pose2D(g.place_target_xy[0] - c.standoff_m, g.place_target_xy[1] - c.lateral_m, 0.0)
+        target = Pose2D(g.place_target_xy[0], g.place_target_xy[1], g.place_heading)
+        return target.compose(-c.standoff_m, -c.lateral_m)
+
+    def carry_legs(self, start: Pose2D) -> list[Pose2D]:
+        """The walks of the carry from ``start`` (the pick stance): to the place stance, first straight back
+        ``back_away_m`` when the place stance is turned more than ``back_away_turn_deg`` from ``start``."""
+        c, goal = self.config, self.place_stance()
+        if abs(start.relative(goal)[2]) > math.radians(c.back_away_turn_deg):
+            return [start.compose(-c.back_away_m, 0.0), goal]
+        return [goal]
 
     def grasp_position(self) -> NDArray[np.float64]:
         """Where the hand frame grasps the object as it lay at the start (:func:`grasp_point`)."""
@@ -343,10 +365,11 @@ class LocoManipStateMachine:
         the hand's present one (references only: the 5-joint arm cannot also choose the hand's orientation, so
         the controller tracks position; steering the object's centre rather than the hand makes the hand's
         turning harmless for where the object goes)."""
-        R = self._hold_R if self._hold_R is not None else np.asarray(x.hand_rotation, dtype=float)
+        turn = rz(x.walk_frame.yaw)
+        R = turn @ self._hold_R if self._hold_R is not None else np.asarray(x.hand_rotation, dtype=float)
         p = np.asarray(x.object_position if point == "object" else x.hand_position, dtype=float)
         if frame == "walk":
-            p, R = to_frame(x.walk_frame, p), rz(x.walk_frame.yaw).T @ R
+            p, R = to_frame(x.walk_frame, p), turn.T @ R
         segments = []
         for target, duration in waypoints:
             segments.append(SE3Segment(p, R, target, R, duration))
@@ -387,7 +410,7 @@ class LocoManipStateMachine:
                 self._enter(P.GRASP, x.t)
         elif self.phase is P.GRASP:
             if x.weld_engaged and dt_phase >= c.grasp_hold_s:
-                self._hold_R = np.asarray(x.hand_rotation, dtype=float).copy()
+                self._hold_R = rz(x.walk_frame.yaw).T @ np.asarray(x.hand_rotation, dtype=float)
                 lifted = np.asarray(x.object_position, dtype=float) + [0.0, 0.0, c.lift_m]
                 self._plan(x, [(lifted, c.lift_s)], point="object")
                 self._enter(P.LIFT, x.t)
@@ -397,11 +420,15 @@ class LocoManipStateMachine:
                 # carry: the hand keeps its pose relative to the walking frame
                 here = to_frame(x.walk_frame, self._path.end)
                 self._plan(x, [(here, 0.2)], frame="walk", point="object")
-                self._walk(self.place_stance())
+                self._carry_legs = self.carry_legs(x.robot_pose)
+                self._walk(self._carry_legs.pop(0))
                 self._enter(P.WALK_WITH_OBJECT, x.t)
         elif self.phase is P.WALK_WITH_OBJECT:
             if self._walk_started and x.gait_done:
-                self._enter(P.STOP_AND_STABILIZE_2, x.t)
+                if self._carry_legs:
+                    self._walk(self._carry_legs.pop(0))
+                else:
+                    self._enter(P.STOP_AND_STABILIZE_2, x.t)
         elif self.phase is P.STOP_AND_STABILIZE_2:
             if self._settled(x):
                 tx, ty = g.place_target_xy

@@ -107,7 +107,8 @@ class WalkingPattern:
         com: present CoM (3,); its height is the pendulum height.
         goal: target midpoint pose.
         com_vel: present CoM velocity (continuing a walk); ``zmp0``: present ZMP reference (default: under the CoM).
-        first: force the first swing foot. ``t0``: start time of the pattern. ``initial_hold``, ``initial_ds``:
+        first: force the first swing foot. ``footsteps``: these instead of a plan to ``goal``. ``t0``: start time
+        of the pattern. ``initial_hold``, ``initial_ds``:
         override the initial hold and double support before the first step (a replan continues the old timeline;
         ``initial_ds`` alone means no hold).
     """
@@ -129,6 +130,7 @@ class WalkingPattern:
         initial_ds: float | None = None,
         preview: PreviewController | None = None,
         steps_before: int = 0,
+        footsteps: list[Footstep] | None = None,
     ) -> None:
         self.config = cfg = config
         self.goal = goal
@@ -137,13 +139,15 @@ class WalkingPattern:
         self.com_height = float(com[2])
         feet = {"left": np.asarray(left, dtype=float).copy(), "right": np.asarray(right, dtype=float).copy()}
         self.start_feet = {k: v.copy() for k, v in feet.items()}
-        self.footsteps = plan_footsteps(
-            Pose2D(feet["left"][0], feet["left"][1], feet["left"][3]),
-            Pose2D(feet["right"][0], feet["right"][1], feet["right"][3]),
-            goal,
-            cfg.footsteps,
-            first=first,
-        )
+        if footsteps is None:
+            footsteps = plan_footsteps(
+                Pose2D(feet["left"][0], feet["left"][1], feet["left"][3]),
+                Pose2D(feet["right"][0], feet["right"][1], feet["right"][3]),
+                goal,
+                cfg.footsteps,
+                first=first,
+            )
+        self.footsteps = list(footsteps)
         self.preview = preview or PreviewController(
             dt=cfg.dt, com_height_m=self.com_height, horizon_s=cfg.preview_horizon_s
         )

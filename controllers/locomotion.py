@@ -264,8 +264,7 @@ class GaitTracker:
 
     def _shifted_plan_state(self, s: GaitSample, error: NDArray[np.float64]):
         """The CoM state a replan starts from: the plan's, moved by the DCM error (its velocity and acceleration
-        kept): its DCM is the measured one, and the new plan starts smooth (a preview from the measured velocity
-        would answer a velocity error with a ZMP spike no foot can make)."""
+        kept): its DCM is the measured one, and the new reference starts without a jump in velocity."""
         c3 = s.com.copy()
         c3[:2] += error
         c3[2] = self.pattern.com_height

@@ -147,9 +147,10 @@ def test_evaluate_script_json_and_table(tmp_path):
                           capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr
     result = json.loads(out.read_text())
-    assert {"episodes", "seed", "seeds", "action_mode", "perturbation", "residual_scales", "max_steps", "workers",
-            "wall_time_s", "policies"} == set(result)
+    assert {"episodes", "seed", "seeds", "action_mode", "perturbation", "residual_scales", "layout", "max_steps",
+            "workers", "wall_time_s", "policies"} == set(result)
     assert result["seeds"] == [2] and result["max_steps"] == 5 and list(result["policies"]) == ["zero"]
+    assert result["layout"] == "side"
     assert "success [95% CI]" in proc.stdout and "\nzero " in proc.stdout and "[  1/1] zero seed    2" in proc.stdout
 
 

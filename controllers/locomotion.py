@@ -136,7 +136,7 @@ class GaitTracker:
         self.step_adjustment = step_adjustment
         self._adjusted: _Adjusted | None = None  # the present swing's landing shift
         self._next_check = -math.inf
-        #: Landings shifted by the step adjustment so far: ``(time, step index, shift xy)``.
+        #: Landings shifted by the step adjustment over this tracker's walks: ``(time, step index, shift xy)``.
         self.adjustments: list[tuple[float, int, NDArray[np.float64]]] = []
         self.upper_body_posture = upper_body_posture
         self.pattern: WalkingPattern | None = None
@@ -214,10 +214,14 @@ class GaitTracker:
         return self.pattern is not None and self._pending is None and self.pattern.done(t)
 
     # ------------------------------------------------------------------ capture-point step adjustment
+    @property
+    def omega(self) -> float:
+        """The present pattern's pendulum frequency sqrt(g / z_c) (1/s)."""
+        return math.sqrt(float(np.linalg.norm(self.controller.robot.gravity)) / self.pattern.com_height)
+
     def dcm_error(self, s: GaitSample) -> NDArray[np.float64]:
         """Measured minus planned DCM (xy, m) at the controller's model state, against the sample ``s``."""
-        robot, p = self.controller.robot, self.pattern
-        omega = math.sqrt(float(np.linalg.norm(robot.gravity)) / p.com_height)
+        robot, omega = self.controller.robot, self.omega
         c, cd = robot.com(robot.q), robot.com_velocity(robot.q, robot.v)
         return c[:2] + cd[:2] / omega - (s.com[:2] + s.com_vel[:2] / omega)
 
@@ -236,8 +240,7 @@ class GaitTracker:
         error = self.dcm_error(s)
         if not active and not adj.beyond_ankle(error, stance_yaw):
             return
-        omega = math.sqrt(float(np.linalg.norm(self.controller.robot.gravity)) / p.com_height)
-        target = adj.clip(error * math.exp(omega * remaining), stance_yaw, side)
+        target = adj.clip(error * math.exp(self.omega * remaining), stance_yaw, side)
         self._adjusted = _Adjusted(i, t, step.t_touchdown, target, start=self._adjusted if active else None)
 
     def _replan_after_adjusted_landing(self, t: float) -> None:

@@ -91,7 +91,6 @@ class LocoManipExpert:
         self._plans_seen = 0
         self.stand_posture = self.controller.posture.joints_ref.copy()
         self._steps_before = 0  # steps of the walks finished before the present one
-        self._adjustments_before: list = []
         self.grasp_com_shift_m: NDArray[np.float64] | None = None  # combined - robot CoM at the weld
         self.command: FsmCommand | None = None
         self.inputs: FsmInputs | None = None
@@ -136,7 +135,7 @@ class LocoManipExpert:
     @property
     def step_adjustments(self) -> list:
         """Landings the capture-point step adjustment shifted, over the episode's walks: ``(t, step, shift)``."""
-        return self._adjustments_before + self.tracker.adjustments
+        return self.tracker.adjustments
 
     @property
     def gait_done(self) -> bool:
@@ -185,8 +184,6 @@ class LocoManipExpert:
             if self.tracker.pattern is not None:
                 p = self.tracker.pattern
                 self._steps_before += p.steps_before + p.n_steps
-                self._adjustments_before += self.tracker.adjustments
-                self.tracker.adjustments = []
             self.tracker.start(t, cmd.walk_goal)
             self.walk_goal, self._goal_shift = cmd.walk_goal, np.zeros(3)
             self._com_plan = self._pelvis_plan = None  # the gait owns the CoM and the pelvis from here

@@ -128,8 +128,12 @@ class GaitTracker:
         dcm_gain: float | None = None,
         upper_body_posture: TaskGains | None = UPPER_BODY_WALKING_POSTURE,
         step_adjustment: StepAdjustment | None = STEP_ADJUSTMENT,
+        shift_rest: bool = False,
     ) -> None:
         self.controller = controller
+        #: After a shifted landing: False, replan to the walk's goal; True, keep the footsteps still to come, moved by
+        #: the same shift (a recovery's capture steps: there is no goal to walk back to).
+        self.shift_rest = shift_rest
         self.config = config or GaitConfig(dt=controller.config.dt)
         self.swing_weight_scale = swing_weight_scale
         self.dcm_gain = dcm_gain
@@ -149,14 +153,19 @@ class GaitTracker:
     def start(self, t: float, goal: Pose2D) -> WalkingPattern:
         """Plan from the present stance and CoM (at rest) to ``goal``."""
         robot = self.controller.robot
-        self.pattern = WalkingPattern(
+        return self.follow(WalkingPattern(
             self.config,
             sole_pose4(self.controller, "left"),
             sole_pose4(self.controller, "right"),
             robot.com(robot.q),
             goal,
             t0=t,
-        )
+        ))
+
+    def follow(self, pattern: WalkingPattern) -> WalkingPattern:
+        """Walk ``pattern`` (planned by the caller, from the present stance) from now on."""
+        self.pattern = pattern
+        self.controller.swing_weight_scale = self.swing_weight_scale  # this tracker's, whoever walked before
         self._pending = None
         if self.upper_body_posture is not None:
             self._stiffen_upper_body(self.upper_body_posture)
@@ -195,6 +204,10 @@ class GaitTracker:
         kd[upper] = 2.0 * np.sqrt(gains.kp) if gains.kd is None else gains.kd
         w[upper] = gains.weight
         self.controller.set_posture_gains(kp, kd, w)
+
+    def feet_polygon(self, feet: dict[str, NDArray[np.float64]]) -> NDArray[np.float64]:
+        """Hull (k, 2) of both soles' corners at ``feet`` ``{side: [x, y, z, yaw]}``."""
+        return convex_hull(np.vstack([self._corners[side] @ rz(f[3])[:2, :2].T + f[:2] for side, f in feet.items()]))
 
     def support_polygon(self, sample: GaitSample):
         """Hull (k, 2) of the sole corners of the feet the plan has in contact."""
@@ -258,11 +271,29 @@ class GaitTracker:
         kwargs = dict(com_vel=vel, com_acc=acc, zmp0=s.zmp_ref, first=first, t0=t, initial_hold=0.0,
                       initial_ds=self.config.double_support_s, preview=p.preview,
                       steps_before=p.steps_before + adj.step + 1)
-        try:
-            self.pattern = WalkingPattern(self.config, feet["left"], feet["right"], c3, goal, **kwargs)
-        except ValueError:  # no admissible plan from this (wide or narrow) stance: first square the feet up
-            self.pattern = WalkingPattern(self.config, feet["left"], feet["right"], c3, goal,
-                                          footsteps=self._square_up(feet, step.footstep.side, goal), **kwargs)
+        if self.shift_rest:  # the footsteps still to come, moved by the same shift (no goal to walk back to)
+            dx, dy = (float(v) for v in adj.target)
+            rest = [Footstep(st.footstep.side, Pose2D(st.footstep.pose.x + dx, st.footstep.pose.y + dy,
+                                                        st.footstep.pose.yaw)) for st in p.steps[adj.step + 1:]]
+            zmps = p.zmp_points
+            zmps = None if zmps is None else [None if z is None else z + adj.target for z in zmps[adj.step + 1:]]
+            final = {side: feet[side].copy() for side in ("left", "right")}
+            for fs in rest:
+                final[fs.side][:2] = (fs.pose.x, fs.pose.y)
+            goal = midpoint(*(Pose2D(float(f[0]), float(f[1]), float(f[3])) for f in (final["left"], final["right"])))
+            hull = self.feet_polygon(final) if p.lipm else None
+            if p.lipm:  # the LIPM from the measured state (see WalkingPattern), not the plan's shifted one
+                robot = self.controller.robot
+                c3[:2] = robot.com(robot.q)[:2]
+                kwargs["com_vel"] = robot.com_velocity(robot.q, robot.v)[:2]
+            self.pattern = WalkingPattern(self.config, feet["left"], feet["right"], c3, goal, footsteps=rest,
+                                          zmp_points=zmps, lipm_hull=hull, **kwargs)
+        else:
+            try:
+                self.pattern = WalkingPattern(self.config, feet["left"], feet["right"], c3, goal, **kwargs)
+            except ValueError:  # no admissible plan from this (wide or narrow) stance: first square the feet up
+                self.pattern = WalkingPattern(self.config, feet["left"], feet["right"], c3, goal,
+                                              footsteps=self._square_up(feet, step.footstep.side, goal), **kwargs)
         self.adjustments.append((t, p.steps_before + adj.step, adj.target.copy()))
 
     def _shifted_plan_state(self, s: GaitSample, error: NDArray[np.float64]):

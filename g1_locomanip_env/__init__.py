@@ -1,9 +1,10 @@
 """Gymnasium environment of the Unitree G1 23-DOF doing loco-manipulation in MuJoCo.
 
 Importing the package registers ``G1LocoManip-v0``. Modules, bottom up (none imports one above it; tested):
-``config -> scene -> bridge -> sim -> measure / grasp / status / wbc_loop -> expert -> layers -> observation /
-rewards / pushes -> env -> scripted -> rl / rollout / policies / parallel / cli -> evaluation / demos / training /
-sweep``; ``scenarios`` run the controllers and the expert on a :class:`G1Sim`, below the env.
+``config -> scene -> bridge -> sim -> measure / grasp / status / wbc_loop / video / viewer -> expert -> layers ->
+observation / rewards / pushes -> env -> scripted -> rl / rollout / policies / parallel / cli -> evaluation / demos
+/ training / sweep``; ``scenarios`` run the controllers and the expert on a :class:`G1Sim`, below the env
+(``progress``: their progress bar).
 
 Off-screen rendering needs an OpenGL backend chosen before MuJoCo is imported: with no display, ``MUJOCO_GL``
 defaults to ``egl`` here (set it yourself to override).

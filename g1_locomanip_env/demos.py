@@ -16,7 +16,18 @@ A staged episode (``numpy.load``, no pickle) holds the arrays of
 :class:`~g1_locomanip_env.rollout.Trajectory` (``observations``, ``actions``, ``rewards``, ``terminations``,
 ``truncations``, infos as ``infos/<key>``, strings as numpy unicode) and ``meta``, a JSON string: the staging
 format, how the env was made (:func:`env_config`), seed, steps, success, final phase, terminated, truncated,
-return, wall time.
+return, wall time and the code version that collected it (:func:`code_version`).
+
+The dataset's metadata (``minari.load_dataset(id).storage.metadata``; ``minari show`` prints part of it):
+``author`` (:data:`DATASET_AUTHOR`, a project identity: no personal data; no ``author_email``, which Minari does
+not require: the project has no shared contact address), ``algorithm_name``, ``description``, ``code_permalink``
+(the repository's URL is not known, so the package, its version and the git commit at collection time:
+:func:`code_permalink`), ``requirements``, ``env_spec`` (Minari's: id, ``max_episode_steps`` and the ``kwargs``
+the env was made with), and this module's keys (:func:`collection_metadata`): ``action_mode``, ``env_config``,
+``scene_randomization`` (the ranges, or None on the nominal scene), ``perturbation``, ``layout``,
+``episode_seeds``, ``code`` (package, version, git commit, uncommitted changes). Per episode
+(``ds.storage.get_episode_metadata([i])``): ``seed``, ``success``, ``final_phase``, ``terminated``,
+``truncated``, ``steps``, ``episode_return``, ``code_version``.
 
 Every finished episode is written atomically (a ``*.tmp`` file, then ``os.replace``), so an interruption keeps all
 finished episodes and leaves no partial file (leftover temporaries are removed at start and end); a rerun collects
@@ -37,7 +48,7 @@ import time
 import warnings
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
@@ -52,13 +63,18 @@ from g1_locomanip_env.rollout import Trajectory, rollout
 
 __all__ = [
     "ALGORITHM",
+    "DATASET_AUTHOR",
     "DEFAULT_DATASET_ID",
+    "PACKAGE",
     "STAGING_DIR",
     "STAGING_FORMAT",
     "CollectError",
     "CollectRequest",
     "build_dataset",
+    "code_permalink",
+    "code_version",
     "collect",
+    "collection_metadata",
     "count_staged",
     "env_config",
     "format_summary",
@@ -73,6 +89,10 @@ STAGING_DIR = "episodes"
 #: version of the staged-episode file layout (bump on an incompatible change)
 STAGING_FORMAT = 1
 ALGORITHM = "ScriptedExpert (g1_locomanip_env.scripted): state machine + gait + whole-body QP, privileged"
+#: the datasets' author: the project, not a person (no personal data goes into a dataset)
+DATASET_AUTHOR = "g1-locomanip contributors"
+#: the distribution name of this project (``pyproject.toml``)
+PACKAGE = "g1-locomanip"
 _EXPERT = PolicySpec(kind="expert")
 
 
@@ -189,10 +209,10 @@ def _close_worker_env() -> None:
     _WORKER.clear()
 
 
-def _collect_job(job: tuple[int, dict[str, Any], str], report: Callable[[int], None]) -> dict[str, Any]:
+def _collect_job(job: tuple[int, dict[str, Any], str, str], report: Callable[[int], None]) -> dict[str, Any]:
     """In a worker: the expert's episode of ``seed`` (on the worker's env, made once per config), staged at
-    ``path``; returns its summary."""
-    seed, config, path = job
+    ``path`` with the collecting run's ``code`` version (:func:`code_permalink`); returns its summary."""
+    seed, config, path, code = job
     key = json.dumps(config, sort_keys=True)
     if _WORKER.get("key") != key:
         _close_worker_env()
@@ -208,6 +228,7 @@ def _collect_job(job: tuple[int, dict[str, Any], str], report: Callable[[int], N
         "truncated": s.truncated,
         "return": s.episode_return,
         "wall_s": s.wall_time_s,
+        "code_version": code,
     }
     write_episode(Path(path), _arrays(t), {"format": STAGING_FORMAT, "config": config, **summary})
     return summary
@@ -227,16 +248,42 @@ def _minari_root(path: Path) -> Iterator[None]:
             os.environ["MINARI_DATASETS_PATH"] = old
 
 
-def _git_commit() -> str:
-    repo = Path(__file__).resolve().parents[1]
+def code_version() -> dict[str, Any]:
+    """The code collecting now: ``{"package", "version", "git_commit", "git_dirty"}``.
+
+    ``version`` is the installed distribution's (None if it is not installed); ``git_commit`` is ``git rev-parse
+    HEAD`` of the checkout this module runs from and ``git_dirty`` whether tracked files differ from it, both None
+    when that is not a git checkout of this project (an installed wheel, no ``git`` on the PATH, a timeout).
+    """
     try:
-        sha = subprocess.run(["git", "-C", str(repo), "rev-parse", "HEAD"], capture_output=True, text=True,
-                             timeout=10, check=True).stdout.strip()
-        dirty = subprocess.run(["git", "-C", str(repo), "status", "--porcelain", "--untracked-files=no"],
-                               capture_output=True, text=True, timeout=10, check=True).stdout.strip()
-    except (OSError, subprocess.SubprocessError):
-        return "unknown"
-    return sha + (" (with uncommitted changes)" if dirty else "")
+        version: str | None = importlib.metadata.version(PACKAGE)
+    except importlib.metadata.PackageNotFoundError:
+        version = None
+    repo = Path(__file__).resolve().parents[1]
+    commit, dirty = None, None
+    if (repo / "pyproject.toml").is_file():  # a source checkout, not site-packages inside some other repository
+
+        def git(*args: str) -> str:
+            return subprocess.run(["git", "-C", str(repo), *args], capture_output=True, text=True, timeout=10,
+                                  check=True).stdout.strip()
+
+        try:
+            if Path(git("rev-parse", "--show-toplevel")).resolve() == repo:
+                commit = git("rev-parse", "HEAD")
+                dirty = bool(git("status", "--porcelain", "--untracked-files=no"))
+        except (OSError, subprocess.SubprocessError):
+            commit, dirty = None, None
+    return {"package": PACKAGE, "version": version, "git_commit": commit, "git_dirty": dirty}
+
+
+def code_permalink(code: dict[str, Any]) -> str:
+    """A :func:`code_version` as one line, the datasets' ``code_permalink`` (the repository's URL is not known):
+    ``"g1-locomanip 0.1.0, git commit <sha>"``, with ``" (with uncommitted changes)"`` when the checkout had them,
+    or ``"..., git commit unknown (not a git checkout)"``."""
+    text = f"{code['package']} {code['version'] or '(version unknown: not installed)'}"
+    if code["git_commit"] is None:
+        return f"{text}, git commit unknown (not a git checkout)"
+    return f"{text}, git commit {code['git_commit']}" + (" (with uncommitted changes)" if code["git_dirty"] else "")
 
 
 def _requirements() -> list[str]:
@@ -249,13 +296,59 @@ def _requirements() -> list[str]:
     return reqs
 
 
-def build_dataset(out: Path, dataset_id: str, seeds: list[int], config: dict[str, Any]) -> Path:
+#: the code version of a staged episode that has none (staged before versions were recorded)
+_UNRECORDED = "unknown (not recorded when the episode was staged)"
+
+
+def collection_metadata(env: gym.Env, config: dict[str, Any], seeds: list[int], code: dict[str, Any]) -> dict[str, Any]:
+    """The dataset metadata this project adds to Minari's (JSON-ready), read from the ``env`` the episodes were
+    collected on (made from ``config``: :func:`env_config`), so the defaults the env filled in are there too:
+
+    * ``action_mode``; ``env_config``: ``{"env_id", "max_episode_steps", "env_kwargs"}`` (``gym.make`` arguments);
+    * ``scene_randomization``: the :class:`~g1_locomanip_env.config.SceneRandomization` ranges the reset seed
+      draws each scene from, or None (the nominal scene in every episode);
+    * ``perturbation``: the :class:`~g1_locomanip_env.config.Perturbation` (heavier object, pushes, friction);
+    * ``layout``: the task layout (:data:`~g1_locomanip_env.config.LAYOUT_CHOICES`);
+    * ``episode_seeds``: the reset seed of each episode, in dataset order;
+    * ``code``: :func:`code_version` of the collecting run.
+    """
+    u = env.unwrapped
+    return {
+        "action_mode": u.action_mode,
+        "env_config": config,
+        "scene_randomization": asdict(u.randomization) if u.randomize_scene else None,
+        "perturbation": asdict(u.perturbation),
+        "layout": u.layout,
+        "episode_seeds": [int(s) for s in seeds],
+        "code": code,
+    }
+
+
+def build_dataset(out: Path, dataset_id: str, seeds: list[int], config: dict[str, Any], *,
+                  code: dict[str, Any] | None = None) -> Path:
     """The Minari dataset of the staged episodes of ``seeds`` (in that order), built in a hidden directory of
-    ``out`` and moved to ``out/<dataset_id>`` (replacing an older one). Returns its directory."""
+    ``out`` and moved to ``out/<dataset_id>`` (replacing an older one). Returns its directory.
+
+    ``code``: the collecting run's :func:`code_version` (default: the present one), the dataset's
+    ``code_permalink``; when staged episodes were collected by other code versions (a resumed run after a new
+    commit), it says so, and each episode's metadata ``code_version`` tells which. The metadata is in the module
+    docstring.
+    """
     import minari
     from minari.data_collector import EpisodeBuffer
 
     staging = out / STAGING_DIR
+    code = code_version() if code is None else code
+    metas = [read_meta(staged_path(staging, seed)) for seed in seeds]
+    for seed, meta in zip(seeds, metas, strict=True):
+        if meta["config"] != config or meta["seed"] != seed:
+            raise CollectError(f"{staged_path(staging, seed)} holds seed {meta['seed']} collected with "
+                               f"{json.dumps(meta['config'])}; expected seed {seed} with {json.dumps(config)}")
+    permalink = code_permalink(code)
+    versions = {m.get("code_version", _UNRECORDED) for m in metas}
+    if versions != {permalink}:
+        permalink += (f"; its {len(seeds)} episodes were collected by {len(versions)} code version(s) "
+                      f"(episode metadata code_version): {', '.join(sorted(versions))}")
     build_root = out / f".build-{os.getpid()}"
     shutil.rmtree(build_root, ignore_errors=True)
     kwargs = config["env_kwargs"]
@@ -265,16 +358,22 @@ def build_dataset(out: Path, dataset_id: str, seeds: list[int], config: dict[str
         f"{'randomised scenes (reset seed = episode seed)' if kwargs['randomize_scene'] else 'nominal scene'}, "
         f"seeds {seeds[0]}..{seeds[-1]}, max_episode_steps={config['max_episode_steps']}. Infos have T+1 entries "
         f"(reset's first); string infos (phase, qp_status, qp_fallback) are UTF-8 strings. "
-        f"Collected by scripts/collect_demos.py at g1-locomanip commit {_git_commit()}."
+        f"Collected by scripts/collect_demos.py ({code_permalink(code)}). Metadata keys action_mode, env_config, "
+        f"scene_randomization, perturbation, layout, episode_seeds and code say how; episode metadata: seed, "
+        f"success, final_phase, terminated, truncated, steps, episode_return, code_version."
     )
-    episode_metadata: list[dict[str, Any]] = []
+    episode_metadata = [
+        {"success": bool(m["success"]), "final_phase": str(m["final_phase"]), "terminated": bool(m["terminated"]),
+         "truncated": bool(m["truncated"]), "steps": int(m["steps"]), "episode_return": float(m["return"]),
+         "code_version": str(m.get("code_version", _UNRECORDED))}
+        for m in metas
+    ]
 
     def buffers() -> Iterator[EpisodeBuffer]:
         for i, seed in enumerate(seeds):
             arrays, infos, meta = read_episode(staged_path(staging, seed))
-            if meta["config"] != config or meta["seed"] != seed:
+            if meta != metas[i]:
                 raise CollectError(f"{staged_path(staging, seed)} changed while the dataset was built")
-            episode_metadata.append({k: meta[k] for k in ("success", "final_phase", "terminated")})
             yield EpisodeBuffer(
                 id=i, seed=seed, observations=arrays["observations"], actions=arrays["actions"],
                 rewards=arrays["rewards"], terminations=arrays["terminations"], truncations=arrays["truncations"],
@@ -285,14 +384,19 @@ def build_dataset(out: Path, dataset_id: str, seeds: list[int], config: dict[str
         with _minari_root(build_root):
             env = _make_env(config)
             try:
-                with warnings.catch_warnings():  # no author, e-mail or permalink to give
-                    warnings.filterwarnings("ignore", message=r"`(author|author_email|code_permalink)` is set to None")
+                with warnings.catch_warnings():
+                    # Minari asks for an e-mail but does not need one; the project has no shared contact address
+                    # and a dataset carries no personal data (DATASET_AUTHOR is the project)
+                    warnings.filterwarnings("ignore", message=r"`author_email` is set to None")
                     dataset = minari.create_dataset_from_buffers(
                         dataset_id, buffer=[], env=env, eval_env=env.spec, algorithm_name=ALGORITHM,
-                        description=description, data_format="hdf5", requirements=_requirements(),
+                        author=DATASET_AUTHOR, code_permalink=permalink, description=description,
+                        data_format="hdf5", requirements=_requirements(),
                     )
+                extra = collection_metadata(env, config, seeds, code)
             finally:
                 env.close()
+            dataset.storage.update_metadata(extra)
             dataset.storage.update_episodes(buffers())
             dataset.storage.update_episode_metadata(episode_metadata, range(len(seeds)))
         built = build_root / dataset_id
@@ -389,6 +493,7 @@ def collect(request: CollectRequest, *, progress: bool = True) -> dict[str, Any]
     out, staging, seeds = request.out, request.staging, request.seeds
     staging.mkdir(parents=True, exist_ok=True)
     config = env_config(request.action_mode, request.nominal, request.max_steps)
+    code = code_version()  # at collection time: the dataset's code_permalink and each new episode's code_version
     with _locked(out):
         _clean_temporaries(out)
         try:
@@ -407,7 +512,7 @@ def collect(request: CollectRequest, *, progress: bool = True) -> dict[str, Any]
 
             t_collect = time.perf_counter()
             if missing:
-                jobs = [(s, config, str(staged_path(staging, s))) for s in missing]
+                jobs = [(s, config, str(staged_path(staging, s)), code_permalink(code)) for s in missing]
                 try:
                     run_parallel(_collect_job, jobs, workers=workers, on_result=on_result, desc="episodes",
                                  unit="ep", label=lambda job: f"seed {job[0]}", already_done=len(done),
@@ -416,7 +521,7 @@ def collect(request: CollectRequest, *, progress: bool = True) -> dict[str, Any]
                     _close_worker_env()
             collect_wall = time.perf_counter() - t_collect
             t_build = time.perf_counter()
-            path = build_dataset(out, request.dataset_id, seeds, config)
+            path = build_dataset(out, request.dataset_id, seeds, config, code=code)
             build_wall = time.perf_counter() - t_build
         finally:
             _clean_temporaries(out)
@@ -432,6 +537,7 @@ def collect(request: CollectRequest, *, progress: bool = True) -> dict[str, Any]
         "datasets_root": str(out),
         "staging_dir": str(staging),
         "env_config": config,
+        "code": code,
         "seeds": [seeds[0], seeds[-1]],
         "episodes": len(seeds),
         "steps": steps,

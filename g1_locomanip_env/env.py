@@ -93,8 +93,19 @@ task harder on every reset. ``layout`` puts the place table beside the pick tabl
 behind the robot's start (``"backward"``: the expert backs away from the pick table with the object and turns
 round to place it) or draws one of the two per reset (``"random"``: from the scene seed; seed 0 is ``side``).
 
+## Rendering
+``render_mode="rgb_array"``: ``render()`` returns the present frame, (height, width, 3) uint8, from ``camera``
+(off-screen; without a display ``MUJOCO_GL=egl``). ``render_mode="human"``: a live window, MuJoCo's passive viewer
+(:class:`~g1_locomanip_env.viewer.LiveViewer`), opened at the first ``reset``, starting from ``camera`` and updated
+at the end of every ``reset`` and ``step`` (Gymnasium's convention; ``render()`` does the same and returns None); a
+reset to another scene opens a new window on the rebuilt model; ``close()`` closes it, and
+``viewer_closed`` says whether the user closed it. The env does not wait for the wall clock (``scripts/view.py``
+paces its loop at real time). A human env needs a display: without one (``DISPLAY`` and ``WAYLAND_DISPLAY``
+unset) the constructor raises ``ValueError``, on one GLFW cannot open ``RuntimeError`` (before any window or
+simulation is made; run under ``xvfb-run`` or use ``"rgb_array"``).
+
 ## Arguments
-``render_mode`` (None or "rgb_array"), ``action_mode``, ``control_dt`` (s, a multiple of the 2 ms physics
+``render_mode`` (None, "rgb_array" or "human"), ``action_mode``, ``control_dt`` (s, a multiple of the 2 ms physics
 timestep), ``scene``, ``sim`` (:class:`SimConfig`), ``layout``, ``randomize_scene``, ``randomization``,
 ``perturbation``,
 ``residual_scales``, ``task_ranges``, ``fsm_config``, ``rewards``, ``criteria`` (:class:`TaskCriteria`),
@@ -144,6 +155,7 @@ from g1_locomanip_env.pushes import PelvisPushes
 from g1_locomanip_env.rewards import REWARD_TERMS, reward_terms
 from g1_locomanip_env.sim import G1Sim
 from g1_locomanip_env.status import TaskStatus, task_status
+from g1_locomanip_env.viewer import LiveViewer, require_display
 
 __all__ = ["ACTION_MODES", "G1LocoManipEnv"]
 
@@ -153,7 +165,7 @@ ACTION_MODES: tuple[str, ...] = ("residual", "task", "torque")
 class G1LocoManipEnv(gym.Env):
     """See the module docstring for the action modes, observation layout, rewards and episode end."""
 
-    metadata = {"render_modes": ["rgb_array"], "render_fps": 50}
+    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 50}
     OBS_SLICES: dict[str, slice] = OBS_SLICES
 
     def __init__(
@@ -209,6 +221,8 @@ class G1LocoManipEnv(gym.Env):
                 continue
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
                 raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
+        if render_mode == "human":
+            require_display()  # before anything is built: no display, no window (and no hang in the viewer)
         self.nominal_scene = scene or SceneConfig()
         self.layout = layout
         self.layout_name = choose_layout(layout, 0)  # the present episode's
@@ -237,6 +251,7 @@ class G1LocoManipEnv(gym.Env):
         self.fall_height_m = self.sim.fall_height_m
         self.qp_timing = bool(qp_timing)
         self._width, self._height, self._camera = width, height, camera
+        self._viewer = LiveViewer(camera) if render_mode == "human" else None
         self.metadata = {**self.metadata, "render_fps": round(1.0 / self.control_dt)}
 
         ranges = task_ranges or TaskRanges()
@@ -329,7 +344,10 @@ class G1LocoManipEnv(gym.Env):
         self._ready = True
         self._status = task_status(self.sim, self.criteria, self.fsm_config)
         info = self._info(self._status, StepRecord(), dict.fromkeys(REWARD_TERMS, 0.0))
-        return self._observe(self._status), info
+        obs = self._observe(self._status)
+        if self.render_mode == "human":
+            self.render()
+        return obs, info
 
     def step(self, action: NDArray[np.floating]):
         """Apply the action through the action layer over ``n_substeps`` physics steps, then measure, observe,
@@ -352,14 +370,28 @@ class G1LocoManipEnv(gym.Env):
         terminated = after.ended or self._expert_failed()
         info = self._info(after, record, terms)
         self.sim.timer.add(ENV, t0)
+        if self.render_mode == "human":
+            self.render()
         return obs, float(sum(terms.values())), bool(terminated), False, info
 
     def render(self) -> NDArray[np.uint8] | None:
+        """``"rgb_array"``: the present frame (height, width, 3) uint8 from ``camera``. ``"human"``: shows the
+        present state in the viewer window (opening it the first time) and returns None. No render mode: None."""
+        if self.render_mode == "human":
+            self._viewer.sync(self.sim.model, self.sim.data)
+            return None
         if self.render_mode != "rgb_array":
             return None
         return self.sim.render(self._camera, self._width, self._height)
 
+    @property
+    def viewer_closed(self) -> bool:
+        """``render_mode="human"``: the user closed the viewer window (it is not reopened). Otherwise False."""
+        return self._viewer is not None and self._viewer.window_closed
+
     def close(self) -> None:
+        if self._viewer is not None:
+            self._viewer.close()
         self.sim.close()
 
     def expert_task_action(self) -> NDArray[np.float32]:

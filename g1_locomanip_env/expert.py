@@ -23,6 +23,7 @@ from controllers.gait import GaitConfig, Pose2D
 from controllers.ik import whole_body_ik
 from controllers.locomotion import GaitTracker
 from controllers.qp import WbcSolution
+from controllers.recovery import RecoveryConfig, StepRecovery
 from controllers.robot_model import PAYLOAD_FRAME, PAYLOAD_HAND
 from controllers.timing import MEASURE, REFERENCES, STATE_MACHINE
 from controllers.trajectory import QuinticSegment, SO3Path, TimedSegment
@@ -49,6 +50,9 @@ class LocoManipExpert:
         fsm_config, wbc_config, gait_config: the state machine's, controller's and gait's settings.
         com_shift_s: how long the CoM reference takes from the combined CoM back over the stance after a grasp
             or a release.
+        step_recovery: while it stands, step when a push moves the capture point out of the feet
+            (:class:`~controllers.recovery.StepRecovery`; True: the default config, False: never); the task then
+            ends as FAILED ("pushed off balance ..."), standing, instead of in a fall.
     """
 
     def __init__(
@@ -60,6 +64,7 @@ class LocoManipExpert:
         wbc_config: WbcConfig | None = None,
         gait_config: GaitConfig | None = None,
         com_shift_s: float = 1.0,
+        step_recovery: RecoveryConfig | bool = True,
     ) -> None:
         if not isinstance(sim, G1Sim):
             raise ValueError(f"LocoManipExpert runs on a G1Sim (an env's: env.unwrapped.sim), got {type(sim).__name__}")
@@ -69,6 +74,8 @@ class LocoManipExpert:
         self.fsm_config = fsm_config or FsmConfig()
         self.gait_config = gait_config or GaitConfig(dt=sim.timestep)
         self.com_shift_s = com_shift_s
+        self.recovery_config = None if step_recovery is False else (
+            RecoveryConfig() if step_recovery is True else step_recovery)
         self.reset()
 
     def reset(self) -> None:
@@ -79,6 +86,8 @@ class LocoManipExpert:
         self.controller = WholeBodyController(self.robot, self.wbc_config)
         self.controller.hold_current(sim.read_state())
         self.tracker = GaitTracker(self.controller, self.gait_config)
+        self.recovery = None if self.recovery_config is None else StepRecovery(
+            self.controller, self.recovery_config, self.gait_config)
         self.loop = WbcLoop(sim, self.controller)
         self.geometry = task_geometry(sim)
         self.fsm = LocoManipStateMachine(self.geometry, self.fsm_config)
@@ -109,6 +118,11 @@ class LocoManipExpert:
         t1 = time.perf_counter()
         read_ms = (t1 - t0) * 1e3
         timer = sim.timer
+        if self._recovery_step(t):  # stepping to catch a push: the recovery owns the references
+            self._ticks += 1
+            timer.add(REFERENCES, t1)
+            self.solution = self.loop.tick(state, read_ms=read_ms)
+            return self.solution
         if self._ticks % self._check_every == 0:  # measure and check the transitions (FsmConfig.check_period_s)
             self.inputs = measure_fsm_inputs(sim, gait_done=self.gait_done)
             t1 = timer.add(MEASURE, t1)
@@ -121,6 +135,33 @@ class LocoManipExpert:
         timer.add(REFERENCES, t1)
         self.solution = self.loop.tick(state, read_ms=read_ms)  # its tick time: state read + update + QP + ctrl
         return self.solution
+
+    def _recovery_step(self, t: float) -> bool:
+        """While the robot stands (no walk under way), the stepping recovery watches the capture point; it steps
+        when a push calls for it (:mod:`controllers.recovery`), the hand task off (a held object stays welded), and
+        once it stands again the task ends as FAILED with the reason: the stance it planned from is gone."""
+        rec = self.recovery
+        if rec is None or self.fsm.phase in (Phase.DONE, Phase.FAILED):
+            return False
+        if not rec.active and (self.command is None or self.command.walking):
+            return False
+        was_active = rec.active
+        if rec.update(t):
+            if not was_active:
+                c = self.controller
+                c.set_hand_active(GRASP_HAND, False)
+                self._com_plan = self._pelvis_plan = self._posture_plan = None
+            return True
+        if was_active:
+            n = len(rec.touchdowns)
+            self.fsm.abort(t, f"pushed off balance: caught by {n} recovery step(s), standing again")
+            self.command = self.fsm.command(t, self.sim.grasp_active)
+        return False
+
+    @property
+    def recovery_steps(self) -> int:
+        """Recovery steps taken this episode (standing pushes caught by stepping)."""
+        return 0 if self.recovery is None else len(self.recovery.touchdowns)
 
     @property
     def phase(self) -> Phase:

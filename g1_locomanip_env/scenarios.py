@@ -24,6 +24,7 @@ from controllers.gait import GaitConfig
 from controllers.ik import whole_body_ik
 from controllers.locomotion import STEP_ADJUSTMENT, GaitTracker, StepAdjustment, sole_pose4
 from controllers.qp import QPConfig
+from controllers.recovery import RecoveryConfig, StepRecovery
 from controllers.robot_description import HANDS
 from controllers.trajectory import QuinticSegment, SO3Path
 from controllers.wbc import WbcConfig, WholeBodyController
@@ -37,9 +38,11 @@ from g1_locomanip_env.config import (
 )
 from g1_locomanip_env.expert import LocoManipExpert
 from g1_locomanip_env.measure import read_foot_contacts
+from g1_locomanip_env.progress import SimProgress
 from g1_locomanip_env.pushes import PelvisPushes
 from g1_locomanip_env.sim import G1Sim
 from g1_locomanip_env.status import task_status
+from g1_locomanip_env.video import StateRecorder
 from g1_locomanip_env.wbc_loop import WbcLoop
 
 __all__ = [
@@ -79,41 +82,22 @@ def push_direction_deg(direction: str | float) -> float:
 STEP_TOLERANCE_M = 0.01
 #: CoM error (m) under which a push counts as recovered.
 RECOVERY_TOLERANCE_M = 0.01
-
-
-class _Recorder:
-    """Collects rendered frames at ``fps`` and writes an mp4."""
-
-    def __init__(self, sim: G1Sim, path: Path | None, fps: int = 25, *, camera: str = "track",
-                 size: tuple[int, int] = (640, 480)) -> None:
-        self.sim, self.path, self.frames = sim, path, []
-        self.every = max(1, round(1.0 / (fps * sim.timestep)))
-        self.fps, self.camera, self.size = fps, camera, size
-
-    def maybe_capture(self, tick: int) -> None:
-        if self.path is not None and tick % self.every == 0:
-            self.frames.append(self.sim.render(self.camera, *self.size))
-
-    def write(self) -> None:
-        if self.path is not None and self.frames:
-            import imageio.v2 as imageio
-
-            self.path.parent.mkdir(parents=True, exist_ok=True)
-            imageio.mimwrite(self.path, self.frames, fps=self.fps)
+#: With stepping: standing again (the recovery's end) within this time (s) of the push onset counts as recovered.
+STANDING_AGAIN_S = 3.0
 
 
 def _closed_loop(
     sim: G1Sim,
     loop: WbcLoop,
-    recorder: _Recorder,
+    recorder: StateRecorder,
     n_ticks: int,
     *,
     before: Callable[[int], None] | None = None,
     after: Callable[[int], None] | None = None,
 ) -> tuple[bool, int, float]:
     """``n_ticks`` control ticks, each: ``before(k)`` (set references), controller tick, ``after(k)`` (measure),
-    frame capture, one physics step; stops at a fall. Leaves the controller's model at the final state.
-    Returns (fell, ticks run, wall time in s)."""
+    state capture for the video, one physics step; stops at a fall. The video is rendered after the loop, outside
+    its wall time. Leaves the controller's model at the final state. Returns (fell, ticks run, wall time in s)."""
     fell, k = False, -1
     t_wall = time.perf_counter()
     for k in range(n_ticks):  # noqa: B007
@@ -224,12 +208,21 @@ def run_stand(
     video: Path | None = None,
     qp: QPConfig | None = None,
     config: WbcConfig | None = None,
+    step_recovery: bool | RecoveryConfig = False,
 ) -> dict:
     """Stand in double support; optionally push the pelvis with ``push_newtons`` for ``push_seconds``, horizontally
 in ``push_direction`` (a name or degrees: :func:`push_direction_deg`; in the robot's start frame).
 
     ``recovery_time_s`` is measured from the push onset to the moment the CoM error falls below 1 cm for good;
     ``recovered`` means that happened within 2 s, with no step and no fall.
+
+    ``step_recovery`` (True or a :class:`~controllers.recovery.RecoveryConfig`): the robot steps when the capture
+    point leaves what its ankles and hips recover (:class:`~controllers.recovery.StepRecovery`). Then
+    ``recovery_steps`` counts the steps, ``back_to_standing_s`` is the time from the push onset until it stands
+    again (both feet down, the CoM at rest over them: the recovery's end), and ``recovered_with_steps`` (the run's
+    success) means no fall and standing again within ``STANDING_AGAIN_S`` (3 s) of the onset: after the steps, or
+    without a step the CoM back within 1 cm by then.
+    The CoM error is then measured against the controller's CoM reference (it moves with the steps).
     """
     direction_deg = push_direction_deg(push_direction)
     for name, value in (("seconds", seconds), ("push_seconds", push_seconds), ("push_at", push_at)):
@@ -240,7 +233,7 @@ in ``push_direction`` (a name or degrees: :func:`push_direction_deg`; in the rob
     if qp is not None:
         config = replace(config or WbcConfig(), qp=qp)
     sim, controller, loop = standing_setup(solver=solver, config=config)
-    recorder = _Recorder(sim, video)
+    recorder = StateRecorder(sim, video)
     pelvis = sim.pelvis_body
     heading = planar_pose(controller.robot.placement(controller.robot.frame_id("pelvis"))).yaw + math.radians(
         direction_deg)
@@ -253,13 +246,20 @@ in ``push_direction`` (a name or degrees: :func:`push_direction_deg`; in the rob
     feet_moved = np.zeros(n_ticks)
     robot = controller.robot
 
+    stepper = None
+    if step_recovery is not False:
+        stepper = StepRecovery(controller, None if step_recovery is True else step_recovery)
+
     def push(k: int) -> None:
         t = k * dt
         pushing = push_newtons != 0.0 and push_at <= t < push_at + push_seconds
         sim.data.xfrc_applied[pelvis, :3] = force if pushing else 0.0
+        if stepper is not None:
+            stepper.update(t)
 
     def measure(k: int) -> None:
-        com_err[k] = np.linalg.norm(robot.com(robot.q) - com_ref)
+        ref = com_ref if stepper is None else controller.com.position_ref
+        com_err[k] = np.linalg.norm(robot.com(robot.q) - ref)
         feet_moved[k] = np.linalg.norm(_feet_positions(controller) - feet0, axis=1).max()
 
     fell, ticks, wall = _closed_loop(sim, loop, recorder, n_ticks, before=push, after=measure)
@@ -291,6 +291,22 @@ in ``push_direction`` (a name or degrees: :func:`push_direction_deg`; in the rob
         "push_direction_deg": direction_deg,
         "com_error_final_m": float(com_err[-1]),
     }
+    if stepper is not None:
+        steps = len(stepper.touchdowns)
+        standing_s = (stepper.finished_at[-1] - push_at) if stepper.finished_at and push_newtons != 0.0 else None
+        again = standing_s is not None and standing_s <= STANDING_AGAIN_S and not stepper.active
+        metrics.update({
+            "step_recovery": True,
+            "recovery_steps": steps,
+            "recovery_plans": len(stepper.plans),
+            "back_to_standing_s": standing_s,
+            "stepping_at_end": bool(stepper.active),
+            "recovered_with_steps": bool(not fell and (again if steps > 0 else (
+                not stepped and recovery is not None and recovery <= STANDING_AGAIN_S))),
+            "footsteps": [{"t": round(t, 4), "side": side, "xy": [round(float(v), 4) for v in xy]}
+                          for t, side, xy in stepper.touchdowns],
+        })
+        success = metrics["recovered_with_steps"]
     return _shared("stand", seed, solver, sim, loop, wall, success, fell, metrics)
 
 
@@ -330,7 +346,7 @@ def run_reach(
             f"{start_s}, {reach_seconds}"
         )
     sim, controller, loop = standing_setup(solver=solver, core=core)
-    recorder = _Recorder(sim, video)
+    recorder = StateRecorder(sim, video)
     task = controller.hands[f"{hand}_rubber_hand"]
     controller.set_hand_active(task.frame, True)
     robot = controller.robot
@@ -418,7 +434,7 @@ def run_walk(
         field = {"forward": "step_length", "backward": "back_step_length"}.get(direction, "side_step_length")
         gait = replace(gait, footsteps=replace(gait.footsteps, **{field: step_length}))
     tracker = GaitTracker(controller, gait, step_adjustment=step_adjustment)
-    recorder = _Recorder(sim, video)
+    recorder = StateRecorder(sim, video)
     robot = controller.robot
     start = feet_midpoint(robot)
     ux, uy = WALK_DIRECTIONS[direction]
@@ -523,6 +539,8 @@ def run_capstone(
     criteria: TaskCriteria | None = None,
     layout: str = "side",
     pushes: PushSchedule | None = None,
+    progress: bool | None = None,
+    step_recovery: bool = True,
 ) -> dict:
     """The loco-manipulation task end to end under the scripted expert (state machine + gait + QP): walk to the
     table, reach, grasp (weld), lift, carry to the place table, place, release, step back.
@@ -535,6 +553,14 @@ def run_capstone(
     is DONE or FAILED, at a fall, or after ``max_seconds``; ``success`` is the task status's at the end
     (:func:`~g1_locomanip_env.status.task_status`: placed after a lift, the robot stepped back, nothing dropped, no
     fall), measured every 20 ms like the env's.
+
+    ``step_recovery``: the expert steps when a push moves the capture point out of its feet while it stands (the
+    task then ends as FAILED, standing: ``metrics.recovery_steps``); False: it does not.
+
+    ``video``: an mp4 of the run (camera ``capstone``, 768 x 576, 25 fps), rendered after it from the states
+    recorded on the way (:class:`~g1_locomanip_env.video.StateRecorder`, two processes): the run's wall time and
+    per-stage timings do not include rendering. ``progress``: bars on stderr, the simulated seconds and phase
+    while the run goes, then the video's frames (None: only when stderr is a terminal).
     """
     if object_mass is not None and not (math.isfinite(object_mass) and object_mass > 0):
         raise ValueError(f"object_mass must be finite and > 0 kg, got {object_mass}")
@@ -546,9 +572,9 @@ def run_capstone(
                              object_mass_kg=object_mass, layout=layout)
     sim = G1Sim(scene)
     sim.yardstick_every = 500  # bare mj_step samples across the run (the JSON's bare_mj_step_ms)
-    expert = LocoManipExpert(sim, solver=solver)
+    expert = LocoManipExpert(sim, solver=solver, step_recovery=step_recovery)
     # multiples of 16: the video encoder takes them as they are
-    recorder = _Recorder(sim, video, camera="capstone", size=(768, 576))
+    recorder = StateRecorder(sim, video, camera="capstone", size=(768, 576), progress=progress)
     pusher = _pusher(pushes, seed)
     robot, dt = sim.robot, sim.timestep
     n_ticks = round(max_seconds / dt)
@@ -560,9 +586,13 @@ def run_capstone(
     carry_back, carry_at = 0.0, None  # distance walked backward with the object; where the last sample stood
     hands0: np.ndarray | None = None
     fell = False
+    bar = SimProgress(max_seconds, desc=f"capstone seed {seed}", enabled=progress)
+    bar_every = round(0.1 / dt)  # the bar's update, every 0.1 s of simulated time
     t_wall = time.perf_counter()
     k = 0
     for k in range(n_ticks):  # noqa: B007
+        if k % bar_every == 0:
+            bar.update(sim.time, expert.phase.name)
         sol = expert.tick()
         cmd = expert.command
         # metrics of this tick
@@ -596,6 +626,7 @@ def run_capstone(
         if expert.phase in (Phase.DONE, Phase.FAILED):
             break
     wall = time.perf_counter() - t_wall
+    bar.close(sim.time, expert.phase.name)
     recorder.write()
     status = task_status(sim, criteria, expert.fsm_config, status)
     fsm = expert.fsm
@@ -620,6 +651,7 @@ def run_capstone(
         "carry_backward_m": carry_back,
         "pushes": _push_log(pusher),
         "step_adjustments": _adjustment_log(expert.step_adjustments),
+        "recovery_steps": expert.recovery_steps,
         "steps_taken": expert.steps_taken,
         "object_mass_kg": sim.object_mass_kg,
         "grasp_com_shift_m": None if expert.grasp_com_shift_m is None else expert.grasp_com_shift_m.tolist(),

@@ -34,7 +34,12 @@ Contents of an episode of T steps (``ep = ds[i]``, episodes in seed order):
   strings; Minari reads them back as object arrays of ``bytes``: ``ep.infos["phase"].astype(str)`` decodes them.
   ``phase_index`` is the same phase as an int (``controllers.expert.Phase``).
 * Episode metadata (``next(ds.storage.get_episode_metadata([i]))``): ``seed``, ``success``, ``final_phase``,
-  ``terminated``.
+  ``terminated``, ``truncated``, ``steps``, ``episode_return``, ``code_version`` (the code that collected it).
+* Dataset metadata (``ds.storage.metadata``, partly printed by ``minari show``): ``author`` (the project,
+  "g1-locomanip contributors": no personal data), ``code_permalink`` (package, version and git commit at
+  collection time; the repository URL is not known), ``description``, ``algorithm_name``, ``requirements``,
+  ``env_spec`` (with the env's kwargs), ``action_mode``, ``env_config``, ``scene_randomization`` (the ranges, or
+  null with ``--nominal``), ``perturbation``, ``layout``, ``episode_seeds``, ``code``.
 
 A staged episode (``numpy.load``, no pickle) holds the same arrays (infos as ``infos/<key>``, strings as numpy
 unicode) and ``meta``, a JSON string: seed, how the env was made, success, final phase, steps, return, wall time.

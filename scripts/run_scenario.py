@@ -1,7 +1,7 @@
 """Run one closed-loop scenario of the whole-body QP on the simulated G1 and write its metrics as JSON.
 
     python scripts/run_scenario.py stand --seconds 10 --push-newtons 40 --push-seconds 0.1 --push-at 2.0 \\
-        --push-direction lateral --seed 0 --json out.json [--video out.mp4] [--solver proxsuite|osqp]
+        --push-direction lateral [--step-recovery] --seed 0 --json out.json [--video out.mp4] [--solver proxsuite|osqp]
     python scripts/run_scenario.py reach --hand left --target-offset 0.1 0.05 0.1 --seed 0 --json out.json
     python scripts/run_scenario.py walk --distance 2 --direction forward --turn-deg 0 --step-length 0.16 \
         --seed 0 --json out.json [--video out.mp4] [--push-newtons 30 --push-every 2.5 | --push-at 3 5.5]
@@ -9,10 +9,13 @@
         --json out.json [--video out.mp4] [--plots DIR] [--push-newtons 40 --push-seconds 0.1 --push-every 2.5 \
         [--push-direction DEG] [--push-while carrying|always]]
 
-The capstone prints a metrics table (the JSON goes to --json); the others print their JSON. Walk and capstone take
-push schedules: pushes of --push-newtons for --push-seconds, every --push-every s (random times and, without
---push-direction, random directions, drawn from --seed) or at the --push-at onsets; in the capstone only while the
-object is carried unless --push-while always. The JSON's metrics list the pushes applied.
+The capstone prints a metrics table (the JSON goes to --json) and shows progress bars on stderr (simulated seconds
+and phase, then the video's frames; --no-progress: none); the others print their JSON. A video is rendered after the
+run from the states recorded during it, in two worker processes, so no timing in the JSON includes rendering.
+
+Walk and capstone take push schedules: pushes of --push-newtons for --push-seconds, every --push-every s (random
+times and, without --push-direction, random directions, drawn from --seed) or at the --push-at onsets; in the
+capstone only while the object is carried unless --push-while always. The JSON's metrics list the pushes applied.
 
 The exit code is 0 whether or not the scenario succeeded (``success`` in the JSON); non-zero only on an error.
 """
@@ -54,6 +57,8 @@ def _parser() -> argparse.ArgumentParser:
     stand.add_argument("--push-at", type=float, default=2.0)
     stand.add_argument("--push-direction", type=push_direction, default="lateral", metavar="lateral|sagittal|DEG",
                        help="a name, or degrees from the robot's forward axis towards its left (start frame)")
+    stand.add_argument("--step-recovery", action="store_true",
+                       help="step when the capture point leaves what ankles and hips recover (controllers.recovery)")
     common(stand)
 
     reach = sub.add_parser("reach", help="reach with one hand to an offset from its nominal position")
@@ -85,6 +90,8 @@ def _parser() -> argparse.ArgumentParser:
     cap.add_argument("--layout", choices=list(LAYOUT_CHOICES), default="side",
                      help="the place table beside the pick table, behind the start (carry backward and turn), "
                           "or either drawn from the seed")
+    cap.add_argument("--no-progress", action="store_true",
+                     help="no progress bars (by default on stderr: simulated seconds and phase, then video frames)")
     common(cap)
     add_push_schedule_args(cap, carrying=True)
     return parser
@@ -140,6 +147,7 @@ def main(argv: list[str] | None = None) -> int:
                 seed=args.seed,
                 solver=args.solver,
                 video=args.video,
+                step_recovery=args.step_recovery,
             )
         elif args.scenario == "reach":
             result = run_reach(
@@ -161,6 +169,7 @@ def main(argv: list[str] | None = None) -> int:
                 max_seconds=args.max_seconds,
                 layout=args.layout,
                 pushes=push_schedule_from_args(args),
+                progress=not args.no_progress,
             )
         else:
             result = run_walk(

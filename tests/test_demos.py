@@ -2,12 +2,15 @@
 parallel workers, resumable after an interruption. Tiny collections (a few 15-step episodes) so the whole file
 stays fast."""
 
+import json
 import os
 import shutil
 import signal
 import subprocess
 import sys
 import time
+import warnings
+from dataclasses import asdict
 from pathlib import Path
 
 import gymnasium as gym
@@ -16,8 +19,20 @@ import numpy as np
 import pytest
 
 from controllers.expert import Phase
-from g1_locomanip_env import ENV_ID
-from g1_locomanip_env.demos import DEFAULT_DATASET_ID, CollectError, CollectRequest, collect, read_episode
+from g1_locomanip_env import ENV_ID, Perturbation, SceneRandomization
+from g1_locomanip_env.demos import (
+    DATASET_AUTHOR,
+    DEFAULT_DATASET_ID,
+    CollectError,
+    CollectRequest,
+    build_dataset,
+    code_permalink,
+    code_version,
+    collect,
+    env_config,
+    read_episode,
+    write_episode,
+)
 
 SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "collect_demos.py"
 DATASET_ID = DEFAULT_DATASET_ID
@@ -109,6 +124,113 @@ def test_round_trip(residual, monkeypatch):
     assert [bool(m["success"]) for m in meta] == [False, False] and meta[0]["final_phase"] == phases[-1]
 
 
+def _json(value):
+    return json.loads(json.dumps(value))
+
+
+def _git_head() -> str | None:
+    try:
+        return subprocess.run(["git", "-C", str(SCRIPT.parents[1]), "rev-parse", "HEAD"], capture_output=True,
+                              text=True, check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return None
+
+
+def test_dataset_metadata_says_who_what_and_how(residual, monkeypatch):
+    """Author (the project), code reference, env spec with its kwargs, action mode, randomisation and
+    perturbation settings, and per-episode seed, success and length: what ``minari show`` / ``list`` print."""
+    out, summary = residual
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(out))
+    ds = minari.load_dataset(DATASET_ID)
+    md = ds.storage.metadata
+    assert md["author"] == {DATASET_AUTHOR} == {"g1-locomanip contributors"} and "author_email" not in md
+    from minari.utils import get_dataset_spec_dict
+
+    shown = get_dataset_spec_dict(md)  # the table of `minari show`
+    assert shown["Author"] == "g1-locomanip contributors" and shown["Algorithm"].startswith("ScriptedExpert")
+    assert minari.list_local_datasets()[DATASET_ID]["author"] == [DATASET_AUTHOR]
+    cli = shutil.which("minari", path=str(Path(sys.executable).parent))
+    if cli is not None:  # `minari list local` prints the author, not "Unknown"
+        listed = subprocess.run([cli, "list", "local"], capture_output=True, text=True, timeout=60,
+                                env={**os.environ, "COLUMNS": "200"})
+        assert listed.returncode == 0 and DATASET_AUTHOR in listed.stdout and "Unknown" not in listed.stdout
+
+    # the code: package, version and the commit checked out when the episodes were collected
+    import importlib.metadata
+
+    code = summary["code"]
+    assert code["package"] == "g1-locomanip" and code["version"] == importlib.metadata.version("g1-locomanip")
+    assert code["git_commit"] == _git_head() and md["code"] == code
+    assert md["code_permalink"] == code_permalink(code)
+    assert md["code_permalink"].startswith(f"g1-locomanip {code['version']}, git commit ")
+    if code["git_commit"] is not None:
+        assert code["git_commit"] in md["code_permalink"] and len(code["git_commit"]) == 40
+    assert code_permalink(code) in md["description"] and ENV_ID in md["description"]
+
+    # how the env was made: Minari's spec with the kwargs, and the settings behind the defaults
+    spec = json.loads(md["env_spec"])
+    assert spec["id"] == ENV_ID and spec["max_episode_steps"] == MAX_STEPS
+    assert spec["kwargs"] == {"action_mode": "residual", "randomize_scene": True, "qp_timing": True}
+    assert md["env_config"] == env_config("residual", False, MAX_STEPS) and md["action_mode"] == "residual"
+    assert md["scene_randomization"] == _json(asdict(SceneRandomization()))
+    assert md["scene_randomization"]["object_mass_kg"] == [0.3, 1.0]
+    assert md["perturbation"] == _json(asdict(Perturbation())) and md["layout"] == "side"
+    assert md["episode_seeds"] == [SEED, SEED + 1]
+
+    episodes = list(ds.storage.get_episode_metadata(range(ds.total_episodes)))
+    assert [m["seed"] for m in episodes] == [SEED, SEED + 1]
+    for m, ep, detail in zip(episodes, ds.iterate_episodes(), summary["episodes_detail"], strict=True):
+        assert not m["success"] and not m["terminated"] and m["truncated"] and m["steps"] == MAX_STEPS
+        assert m["episode_return"] == pytest.approx(float(ep.rewards.sum()), abs=1e-9)
+        assert m["episode_return"] == detail["return"] and m["final_phase"] == detail["final_phase"]
+        assert m["code_version"] == md["code_permalink"] == detail["code_version"]
+
+
+def test_no_unknown_author_warning_and_mixed_code_versions_are_named(residual, tmp_path):
+    """Building gives Minari no reason to warn about a missing author or permalink; a dataset whose staged
+    episodes come from two code versions says so, and each episode names its own."""
+    out = tmp_path / "mixed"
+    shutil.copytree(residual[0] / "episodes", out / "episodes")
+    path = out / "episodes" / f"seed_{SEED + 1:06d}.npz"
+    arrays, infos, meta = read_episode(path)
+    write_episode(path, {**arrays, **{f"infos/{k}": v for k, v in infos.items()}},
+                  {**meta, "code_version": "g1-locomanip 0.0.1, git commit 0123abc"})
+    config = env_config("residual", False, MAX_STEPS)
+    code = {"package": "g1-locomanip", "version": "0.1.0", "git_commit": None, "git_dirty": None}
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        built = build_dataset(out, DATASET_ID, [SEED, SEED + 1], config, code=code)
+    assert not [w for w in caught if "is set to None" in str(w.message)], [str(w.message) for w in caught]
+    ds = minari.MinariDataset(built / "data")
+    md = ds.storage.metadata
+    assert md["code_permalink"].startswith("g1-locomanip 0.1.0, git commit unknown (not a git checkout); its 2 "
+                                           "episodes were collected by 2 code version(s)")
+    assert "g1-locomanip 0.0.1, git commit 0123abc" in md["code_permalink"] and md["code"] == code
+    versions = [m["code_version"] for m in ds.storage.get_episode_metadata([0, 1])]
+    assert versions == [code_permalink(residual[1]["code"]), "g1-locomanip 0.0.1, git commit 0123abc"]
+
+    # a staged episode of another config is refused before anything is built
+    write_episode(path, {**arrays, **{f"infos/{k}": v for k, v in infos.items()}},
+                  {**meta, "config": env_config("task", False, MAX_STEPS)})
+    with pytest.raises(CollectError, match=r"seed_000004.npz holds seed 4 collected with .*\"task\""):
+        build_dataset(out, DATASET_ID, [SEED, SEED + 1], config, code=code)
+
+
+def test_code_version_without_git_falls_back(monkeypatch):
+    import g1_locomanip_env.demos as demos
+
+    def no_git(*args, **kwargs):
+        raise FileNotFoundError("git")
+
+    monkeypatch.setattr(demos.subprocess, "run", no_git)
+    code = code_version()
+    assert code["git_commit"] is None and code["git_dirty"] is None and code["package"] == "g1-locomanip"
+    assert code_permalink(code) == f"g1-locomanip {code['version']}, git commit unknown (not a git checkout)"
+    assert code_permalink({**code, "version": None}).startswith("g1-locomanip (version unknown: not installed)")
+    dirty = {**code, "git_commit": "f" * 40, "git_dirty": True}
+    assert code_permalink(dirty) == f"g1-locomanip {code['version']}, git commit {'f' * 40} (with uncommitted changes)"
+
+
 def test_two_workers_collect_the_same_episodes(residual, tmp_path):
     """Two worker processes, each with a fresh env, give bit for bit the episodes of this process reusing its env
     (but for the wall-clock QP times)."""
@@ -123,6 +245,8 @@ def test_task_mode_actions_are_the_experts_commands(tmp_path):
     _collect(tmp_path / "task", action_mode="task", nominal=True, episodes=1)
     ds = _dataset(tmp_path / "task")
     assert ds.env_spec.kwargs["action_mode"] == "task" and ds.env_spec.kwargs["randomize_scene"] is False
+    md = ds.storage.metadata
+    assert md["action_mode"] == "task" and md["scene_randomization"] is None  # --nominal: no randomisation
     ep = ds[0]
     assert ep.actions.shape == (MAX_STEPS, 7) and ep.actions.dtype == np.float32
     # the action of step t is the expert's command at the state of info t (reset's info for t = 0)

@@ -77,7 +77,7 @@ def test_out_of_range_action_is_clipped():
     "kwargs, match",
     [
         ({"action_mode": "joystick"}, "action_mode must be one of"),
-        ({"render_mode": "human"}, "render_mode"),
+        ({"render_mode": "ansi"}, "render_mode must be None or one of"),  # human: tests/test_view.py
         ({"control_dt": 0.003}, "control_dt"),
         ({"control_dt": -1.0}, "control_dt"),
         ({"width": 0}, "width"),

@@ -1,6 +1,7 @@
 """The action modes (the whole-body QP as the action layer), the scripted expert as a policy, rewards, episode end,
 info, determinism, vector envs."""
 
+import os
 import pickle
 import warnings
 
@@ -30,11 +31,20 @@ SIZES = {"residual": len(RESIDUAL_ACTIONS), "task": len(TASK_ACTIONS), "torque":
 @pytest.mark.parametrize("mode", ACTION_MODES)
 def test_gymnasium_check_env_no_warnings(mode):
     from gymnasium.utils.env_checker import check_env
+    from gymnasium.utils.passive_env_checker import env_render_passive_checker
 
     env = gym.make(ENV_ID, action_mode=mode).unwrapped
+    # check_env makes the env in every declared render mode; "human" needs a display, which CI has not: there the
+    # render check is the off-screen mode's alone (the human mode's no-display error is tested in test_view.py)
+    display = bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        check_env(env)
+        check_env(env, skip_render_check=not display)
+        if not display:
+            offscreen = gym.make(ENV_ID, action_mode=mode, render_mode="rgb_array")
+            offscreen.reset(seed=0)
+            env_render_passive_checker(offscreen.unwrapped)
+            offscreen.close()
     assert env.action_space.shape == (SIZES[mode],)
 
 

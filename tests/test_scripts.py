@@ -25,6 +25,8 @@ def _run(args, tmp_path):
     "args, metrics",
     [
         (["stand", "--seconds", "0.5"], {"com_error_max_m", "recovered", "recovery_time_s"}),
+        (["stand", "--seconds", "0.5", "--step-recovery"],
+         {"recovered", "recovery_steps", "recovery_plans", "back_to_standing_s", "recovered_with_steps", "footsteps"}),
         (["reach", "--hand", "right", "--target-offset", "0.05", "-0.05", "0.05", "--seconds", "2"],
          {"hand_error_m", "com_error_max_m"}),
         (["walk", "--distance", "0.2", "--push-newtons", "20", "--push-at", "1.5", "--push-direction", "lateral"],
@@ -47,6 +49,15 @@ def test_run_scenario_bad_input_is_an_error(tmp_path):
     assert proc.returncode != 0 and "seconds" in proc.stderr and not out.exists()
     proc, _ = _run(["stand", "--push-direction", "up"], tmp_path)
     assert proc.returncode != 0 and "push-direction" in proc.stderr
+
+
+def test_push_sweep_step_recovery_flags(tmp_path):
+    script = str(ROOT / "scripts" / "push_sweep.py")
+    proc = subprocess.run([sys.executable, script, "--forces", "100"], capture_output=True, text=True, timeout=120)
+    assert proc.returncode != 0 and "--forces goes with --step-recovery" in proc.stderr
+    proc = subprocess.run([sys.executable, script, "--step-recovery", "--forces", "-5"], capture_output=True,
+                          text=True, timeout=120)
+    assert proc.returncode != 0 and "--forces must be finite and > 0" in proc.stderr
 
 
 CAPSTONE_METRICS = {"phases", "failure_reason", "object_lift_height_m", "object_dropped", "placement_error_m",

@@ -334,6 +334,12 @@ class LocoManipStateMachine:
         if timeout is not None and x.t - self.t_enter > timeout:
             self._fail(f"timeout in {self.phase.name} after {timeout:.1f} s")
 
+    def abort(self, t: float, reason: str) -> None:
+        """End the task at ``t`` as FAILED with ``reason`` (the runner's: e.g. a push it had to step away from)."""
+        if self.phase not in (Phase.DONE, Phase.FAILED):
+            self._last_t = t
+            self._fail(reason)
+
     def _fail(self, reason: str) -> None:
         self.failure_reason = f"{reason} (phase {self.phase.name})"
         self._path = None

@@ -24,7 +24,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from controllers.gait.footsteps import Footstep, FootstepConfig, Pose2D, plan_footsteps
-from controllers.gait.preview import PreviewController
+from controllers.gait.preview import PreviewController, lipm_rollout
 from controllers.gait.swing import SwingTrajectory
 
 __all__ = ["FootState", "GaitConfig", "GaitSample", "WalkingPattern"]
@@ -107,7 +107,11 @@ class WalkingPattern:
         com: present CoM (3,); its height is the pendulum height.
         goal: target midpoint pose.
         com_vel: present CoM velocity (continuing a walk); ``zmp0``: present ZMP reference (default: under the CoM).
-        first: force the first swing foot. ``footsteps``: these instead of a plan to ``goal``. ``t0``: start time
+        first: force the first swing foot. ``footsteps``: these instead of a plan to ``goal``; ``zmp_points``:
+        per footstep, the ZMP reference (xy) while it swings, None for the stance sole's centre. ``lipm_hull``: the
+        CoM from the LIPM under the ZMP reference (:func:`lipm_rollout`, from the given state as it is, not by preview
+        control), then after the last landing's double support the DCM brought to rest over the feet midpoint with
+        the ZMP inside ``lipm_hull`` (the final feet's support polygon). ``t0``: start time
         of the pattern. ``initial_hold``, ``initial_ds``:
         override the initial hold and double support before the first step (a replan continues the old timeline;
         ``initial_ds`` alone means no hold).
@@ -131,6 +135,8 @@ class WalkingPattern:
         preview: PreviewController | None = None,
         steps_before: int = 0,
         footsteps: list[Footstep] | None = None,
+        zmp_points: list[NDArray[np.float64] | None] | None = None,
+        lipm_hull: NDArray[np.float64] | None = None,
     ) -> None:
         self.config = cfg = config
         self.goal = goal
@@ -148,6 +154,9 @@ class WalkingPattern:
                 first=first,
             )
         self.footsteps = list(footsteps)
+        if zmp_points is not None and len(zmp_points) != len(self.footsteps):
+            raise ValueError(f"zmp_points: one per footstep ({len(self.footsteps)}), got {len(zmp_points)}")
+        self._zmp_points = zmp_points
         self.preview = preview or PreviewController(
             dt=cfg.dt, com_height_m=self.com_height, horizon_s=cfg.preview_horizon_s
         )
@@ -180,12 +189,23 @@ class WalkingPattern:
         self._times = t0 + cfg.dt * np.arange(n)
         zmp_start = np.asarray(com[:2] if zmp0 is None else zmp0, dtype=float)
         self._zmp_ref = np.array([self._zmp_at(tk, zmp_start) for tk in self._times])
-        self._com = self.preview.track(
-            self._zmp_ref,
-            np.asarray(com[:2], dtype=float),
-            None if com_vel is None else np.asarray(com_vel[:2], dtype=float),
-            None if com_acc is None else np.asarray(com_acc[:2], dtype=float),
-        )
+        self.lipm = lipm_hull is not None
+        if lipm_hull is None:
+            self._com = self.preview.track(
+                self._zmp_ref,
+                np.asarray(com[:2], dtype=float),
+                None if com_vel is None else np.asarray(com_vel[:2], dtype=float),
+                None if com_acc is None else np.asarray(com_acc[:2], dtype=float),
+            )
+        else:  # the LIPM under this ZMP, then the DCM brought to rest over the feet midpoint
+            t_settle = self.steps[-1].t_touchdown + cfg.double_support_s if self.steps else t0
+            self._com = lipm_rollout(
+                self._zmp_ref, np.asarray(com[:2], dtype=float),
+                np.zeros(2) if com_vel is None else np.asarray(com_vel[:2], dtype=float),
+                dt=cfg.dt, com_height_m=self.com_height, settle_from=int(round((t_settle - t0) / cfg.dt)),
+                settle_to=0.5 * (feet["left"][:2] + feet["right"][:2]), settle_hull=lipm_hull,
+            )
+            self._zmp_ref = self._com.zmp
         # the CoM references in 3-d (z at the constant height, its rates 0), read per tick by sample()
         n3 = len(self._times)
         self._com3 = tuple(np.column_stack([xy, np.full(n3, z)]) for xy, z in
@@ -193,7 +213,9 @@ class WalkingPattern:
 
     # ------------------------------------------------------------------ reference construction
     def _stance_sole(self, i: int) -> NDArray[np.float64]:
-        """Centre (xy) of the sole that stands during step i."""
+        """The ZMP reference (xy) during step i: the centre of the sole that stands, or ``zmp_points[i]``."""
+        if self._zmp_points is not None and self._zmp_points[i] is not None:
+            return np.asarray(self._zmp_points[i], dtype=float)
         side = "right" if self.steps[i].footstep.side == "left" else "left"
         for j in range(i - 1, -1, -1):
             if self.steps[j].footstep.side == side:
@@ -222,6 +244,11 @@ class WalkingPattern:
         return a + _blend((t - last.t_touchdown) / cfg.final_double_support_s) * (mid - a)
 
     # ------------------------------------------------------------------ queries
+    @property
+    def zmp_points(self) -> list[NDArray[np.float64] | None] | None:
+        """The ZMP references given per footstep (None: each at its stance sole's centre)."""
+        return self._zmp_points
+
     @property
     def n_steps(self) -> int:
         return len(self.steps)

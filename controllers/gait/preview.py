@@ -21,7 +21,9 @@ import numpy as np
 import scipy.linalg
 from numpy.typing import NDArray
 
-__all__ = ["PreviewController", "PreviewResult"]
+from controllers.gait.support import clamp_into, signed_distance
+
+__all__ = ["PreviewController", "PreviewResult", "lipm_rollout"]
 
 
 @dataclass(frozen=True)
@@ -115,3 +117,48 @@ class PreviewController:
             u = -self.Gi * err_sum - self.Gx @ x - preview[k]
             x = self.A @ x + np.outer(self.B, u)
         return PreviewResult(com=com, com_vel=vel, com_acc=acc, zmp=zmp)
+
+
+def lipm_rollout(
+    zmp_ref: NDArray[np.float64],
+    com0: NDArray[np.float64],
+    com_vel0: NDArray[np.float64],
+    *,
+    dt: float,
+    com_height_m: float,
+    gravity: float = 9.81,
+    settle_from: int | None = None,
+    settle_to: NDArray[np.float64] | None = None,
+    settle_gain: float = 0.5,
+    settle_hull: NDArray[np.float64] | None = None,
+    settle_margin_m: float = 0.02,
+) -> PreviewResult:
+    """The LIPM's CoM (T, 2) from ``com0``, ``com_vel0`` under the ZMP ``zmp_ref`` (T, 2), exact per ``dt`` with
+    the ZMP held over each interval: ``c_ddot = omega^2 (c - p)``. It follows the reference as it is (a reference
+    that does not capture the DCM lets it diverge): the CoM plan of a step planned for the LIPM from a measured
+    state, where a preview controller would pull the CoM towards its reference with accelerations no ZMP in the
+    feet can give.
+
+    From index ``settle_from`` on, the ZMP is instead the DCM law ``p = s + (1 + k) (xi - s)`` towards
+    ``settle_to`` (``k = settle_gain``; ``settle_margin_m`` inside ``settle_hull`` if given: a ZMP at a sole's edge
+    tips the foot; a DCM outside that is held still, ``p = xi``, rather than planned to run away), under which the
+    DCM comes to rest on ``s`` as ``exp(-k omega t)``; the returned ``zmp`` is the ZMP used."""
+    zmp_ref = np.asarray(zmp_ref, dtype=float)
+    omega = math.sqrt(gravity / com_height_m)
+    ch, sh = math.cosh(omega * dt), math.sinh(omega * dt)
+    T = len(zmp_ref)
+    com, vel, acc, zmp = (np.empty((T, 2)) for _ in range(4))
+    c, v = np.asarray(com0, dtype=float).copy(), np.asarray(com_vel0, dtype=float).copy()
+    for k in range(T):
+        if settle_from is not None and k >= settle_from:
+            xi = c + v / omega
+            p = settle_to + (1.0 + settle_gain) * (xi - settle_to)
+            if settle_hull is not None:
+                # a DCM the ZMP cannot reach past (outside the hull less the margin) is held where it is
+                p = clamp_into(p, settle_hull, settle_margin_m) if signed_distance(xi, settle_hull) > \
+                    settle_margin_m else xi
+        else:
+            p = zmp_ref[k]
+        com[k], vel[k], acc[k], zmp[k] = c, v, omega**2 * (c - p), p
+        c, v = p + (c - p) * ch + v / omega * sh, (c - p) * omega * sh + v * ch
+    return PreviewResult(com=com, com_vel=vel, com_acc=acc, zmp=zmp)

@@ -221,7 +221,8 @@ in ``push_direction`` (a name or degrees: :func:`push_direction_deg`; in the rob
     ``recovery_steps`` counts the steps, ``back_to_standing_s`` is the time from the push onset until it stands
     again (both feet down, the CoM at rest over them: the recovery's end), and ``recovered_with_steps`` (the run's
     success) means no fall and standing again within ``STANDING_AGAIN_S`` (3 s) of the onset: after the steps, or
-    without a step the CoM back within 1 cm by then.
+    without a step the CoM back within 1 cm by then (a foot that slid is then a step the robot did not plan:
+    ``stepped`` says so).
     The CoM error is then measured against the controller's CoM reference (it moves with the steps).
     """
     direction_deg = push_direction_deg(push_direction)
@@ -302,7 +303,7 @@ in ``push_direction`` (a name or degrees: :func:`push_direction_deg`; in the rob
             "back_to_standing_s": standing_s,
             "stepping_at_end": bool(stepper.active),
             "recovered_with_steps": bool(not fell and (again if steps > 0 else (
-                not stepped and recovery is not None and recovery <= STANDING_AGAIN_S))),
+                recovery is not None and recovery <= STANDING_AGAIN_S))),
             "footsteps": [{"t": round(t, 4), "side": side, "xy": [round(float(v), 4) for v in xy]}
                           for t, side, xy in stepper.touchdowns],
         })

@@ -44,7 +44,7 @@ from numpy.typing import NDArray
 from controllers.gait import GaitConfig, Pose2D, WalkingPattern, midpoint
 from controllers.gait.footsteps import Footstep
 from controllers.gait.preview import PreviewController
-from controllers.gait.support import clamp_into, convex_hull, signed_distance
+from controllers.gait.support import clamp_into, convex_hull
 from controllers.locomotion import STEP_ADJUSTMENT, GaitTracker, StepAdjustment, sole_pose4
 from controllers.robot_description import FEET, foot_contact_points, sole_offset
 from controllers.tasks import DCMTask
@@ -270,6 +270,7 @@ class StepRecovery:
                             kp_z=float(com.kp[2]), weight=com.weights, margin_m=self.config.zmp_margin_m)
         self._corners = {foot.split("_")[0]: (foot_contact_points(foot) - sole_offset(foot))[:, :2] for foot in FEET}
         self._next_check = -math.inf
+        self._hull = None  # (feet key, support polygon, its edges' outward normals and offsets)
         self._saved_gains = None
         self._steps_this_recovery = 0
         self._replans = 0
@@ -297,7 +298,26 @@ class StepRecovery:
         return {side: sole_pose4(self.controller, side) for side in _SIDES}
 
     def support_polygon(self, soles: dict[str, NDArray[np.float64]]) -> NDArray[np.float64]:
-        return convex_hull(np.vstack([sole_hull(soles[side], self._corners[side]) for side in _SIDES]))
+        """Hull of both soles at ``soles``; kept while the feet stay within 0.1 mm / 1 mrad of where it was made (the
+        standing check's every 4 ms: the hull costs ~0.5 ms in numpy, the check a few tens of microseconds)."""
+        key = np.concatenate([soles[side][[0, 1, 3]] for side in _SIDES])
+        if self._hull is None or np.max(np.abs(key - self._hull[0])) > 1e-4:
+            points = []
+            for side in _SIDES:
+                c, s = math.cos(soles[side][3]), math.sin(soles[side][3])
+                points.append(self._corners[side] @ np.array([[c, s], [-s, c]]) + soles[side][:2])
+            hull = convex_hull(np.vstack(points))
+            edges = np.roll(hull, -1, axis=0) - hull
+            normals = np.column_stack([edges[:, 1], -edges[:, 0]]) / np.linalg.norm(edges, axis=1)[:, None]
+            self._hull = (key, hull, normals, np.einsum("ij,ij->i", normals, hull))
+        return self._hull[1]
+
+    def outside_m(self, xi: NDArray[np.float64], soles: dict[str, NDArray[np.float64]]) -> float:
+        """How far (m) ``xi`` is outside the support polygon of ``soles``, along the edges' outward normals
+        (negative inside: the distance to the nearest edge). Past a corner it is less than the Euclidean distance."""
+        self.support_polygon(soles)
+        _, _, normals, offsets = self._hull
+        return float(np.max(normals @ xi - offsets))
 
     # ------------------------------------------------------------------ tick
     def update(self, t: float) -> bool:
@@ -323,7 +343,7 @@ class StepRecovery:
                 soles = self.soles()
                 self.touchdowns.append((t, side, soles[side][:2].copy()))
                 xi = self.capture_point()
-                if -signed_distance(xi, self.support_polygon(soles)) > self.config.trigger_margin_m:
+                if self.outside_m(xi, soles) > self.config.trigger_margin_m:
                     if self._steps_this_recovery < self.config.max_steps:
                         self._start(t, xi, soles, again=True)
                         return True
@@ -334,7 +354,7 @@ class StepRecovery:
                 self._next_check = t + self.config.check_period_s
                 soles = self.soles()
                 xi = self.capture_point()
-                if (-signed_distance(xi, self.support_polygon(soles)) > self.config.trigger_margin_m
+                if (self.outside_m(xi, soles) > self.config.trigger_margin_m
                         and self._steps_this_recovery < self.config.max_steps):
                     self._start(t, xi, soles, again=True)
                     return True
@@ -346,9 +366,8 @@ class StepRecovery:
             return False
         self._next_check = t + self.config.check_period_s
         soles = self.soles()
-        hull = self.support_polygon(soles)
         xi = self.capture_point()
-        if -signed_distance(xi, hull) <= self.config.trigger_margin_m:
+        if self.outside_m(xi, soles) <= self.config.trigger_margin_m:
             self._steps_this_recovery = 0
             return False
         if self._steps_this_recovery >= self.config.max_steps:

@@ -302,11 +302,7 @@ class StepRecovery:
         standing check's every 4 ms: the hull costs ~0.5 ms in numpy, the check a few tens of microseconds)."""
         key = np.concatenate([soles[side][[0, 1, 3]] for side in _SIDES])
         if self._hull is None or np.max(np.abs(key - self._hull[0])) > 1e-4:
-            points = []
-            for side in _SIDES:
-                c, s = math.cos(soles[side][3]), math.sin(soles[side][3])
-                points.append(self._corners[side] @ np.array([[c, s], [-s, c]]) + soles[side][:2])
-            hull = convex_hull(np.vstack(points))
+            hull = self.tracker.feet_polygon(soles)
             edges = np.roll(hull, -1, axis=0) - hull
             normals = np.column_stack([edges[:, 1], -edges[:, 0]]) / np.linalg.norm(edges, axis=1)[:, None]
             self._hull = (key, hull, normals, np.einsum("ij,ij->i", normals, hull))

@@ -9,6 +9,7 @@ import pytest
 from controllers.gait import GaitConfig, Pose2D, WalkingPattern
 from controllers.gait.footsteps import Footstep
 from controllers.gait.preview import lipm_rollout
+from controllers.gait.support import convex_hull, signed_distance
 from controllers.recovery import RecoveryConfig, _dcm_after, plan_recovery_step, sole_hull
 from controllers.robot_description import FEET, foot_contact_points, sole_offset
 
@@ -74,7 +75,6 @@ def test_a_capture_plan_brings_the_lipm_to_rest_on_the_landed_foot(xi):
             a = _dcm_after(xi_td, z + blend * (np.zeros(2) - z), OMEGA, DT)
             b = _dcm_after(xi_td, z + blend * (np.ones(2) - z), OMEGA, DT)[0] - a[0]
             landed_zmp = a / (1.0 - b)
-            from controllers.gait.support import signed_distance
             assert signed_distance(landed_zmp, hull) >= cfg.zmp_margin_m - 1e-6
             zmp.append(z + blend * (landed_zmp - z))
     xi_end = _dcm_after(xi, np.vstack(zmp), OMEGA, DT)
@@ -98,7 +98,6 @@ def test_a_lipm_pattern_starts_at_the_measured_state_and_comes_to_rest():
     """The recovery's CoM plan: from a moving CoM, the LIPM under the ZMP reference (not the preview controller's
     pull towards it), then at rest over the feet midpoint."""
     com, vel = np.array([0.04, 0.0, 0.684]), np.array([0.2, 0.0])  # its DCM 1.2 cm behind the toes
-    from controllers.gait.support import convex_hull
     feet = np.vstack([sole_hull(SOLES[s], CORNERS[s]) for s in ("left", "right")])
     p = WalkingPattern(GaitConfig(), SOLES["left"], SOLES["right"], com, Pose2D(0.036, 0.0, 0.0), com_vel=vel,
                        footsteps=[], initial_hold=0.0, initial_ds=0.1, lipm_hull=convex_hull(feet))

@@ -17,6 +17,8 @@ Every type is built for its flag, so that its error names the flag and what it a
   :data:`PERTURB_PRESETS`, and the :class:`~g1_locomanip_env.Perturbation` flags), :func:`add_residual_args` /
   :func:`residual_scales_from_args` (:class:`~g1_locomanip_env.ResidualScales`), and :func:`perturbation_dict`
   (a perturbation as JSON);
+* :func:`add_backend_args` / :func:`backend_from_args`: ``--backend local|ray`` and ``--ray-address`` (where the
+  workers run);
 * :func:`write_json`: a script's ``--json`` output.
 """
 
@@ -35,12 +37,15 @@ from g1_locomanip_env.layers import ResidualScales
 from g1_locomanip_env.scenarios import push_direction_deg
 
 __all__ = [
+    "BACKEND_CHOICES",
     "PERTURB_PRESETS",
     "PUSH_WHILE",
+    "add_backend_args",
     "add_perturbation_args",
     "add_push_schedule_args",
     "add_residual_args",
     "argtype",
+    "backend_from_args",
     "dataset_id",
     "finite_float",
     "non_negative_float",
@@ -52,6 +57,7 @@ __all__ = [
     "push_direction",
     "push_schedule_dict",
     "push_schedule_from_args",
+    "ray_address",
     "residual_scales_from_args",
     "seed_list",
     "write_json",
@@ -305,6 +311,55 @@ def residual_scales_from_args(args: argparse.Namespace) -> ResidualScales:
     """The :class:`ResidualScales` of the flags added by :func:`add_residual_args`."""
     return ResidualScales(hand_m=args.residual_hand_m, com_m=args.residual_com_m, walk_mps=args.residual_walk_mps,
                           turn_rps=args.residual_turn_rps)
+
+
+# ---------------------------------------------------------------------------------------------------- backend
+#: ``--backend`` choices: ``local`` (worker processes on this machine, or this process with one worker) or ``ray``.
+BACKEND_CHOICES = ("local", "ray")
+
+
+def ray_address(text: str) -> str:
+    """A ``--ray-address``: ``auto`` (the cluster ``ray start`` runs on this machine) or ``HOST:PORT`` of a head node
+    (``ray://HOST:PORT`` for Ray Client)."""
+    if text == "auto":
+        return text
+    host, sep, port = text.removeprefix("ray://").rpartition(":")
+    if not (sep and host and port.isdigit() and 0 < int(port) < 65536):
+        raise ValueError(f"must be 'auto' or HOST:PORT (ray://HOST:PORT for Ray Client), got {text!r}")
+    return text
+
+
+def add_backend_args(parser: argparse.ArgumentParser) -> None:
+    """``--backend local|ray`` and ``--ray-address``: where the jobs of ``--workers`` run
+    (:func:`~g1_locomanip_env.parallel.run_parallel`)."""
+    group = parser.add_argument_group("backend (where the workers run)")
+    group.add_argument("--backend", choices=BACKEND_CHOICES, default="local",
+                       help="local: worker processes on this machine (default); ray: Ray tasks, at most --workers at "
+                            "a time, on the cluster of --ray-address or on a local Ray instance of --workers CPUs")
+    group.add_argument("--ray-address", type=argtype(ray_address, "--ray-address"), default=None,
+                       metavar="auto|HOST:PORT",
+                       help="the Ray cluster to run on (with --backend ray): auto, the one `ray start` runs on this "
+                            "machine, or its head node's HOST:PORT; default: a local instance started for the run")
+
+
+def backend_from_args(parser: argparse.ArgumentParser, args: argparse.Namespace) -> str:
+    """The :func:`~g1_locomanip_env.parallel.run_parallel` backend of the flags of :func:`add_backend_args`
+    (``"auto"`` or ``"ray"``), connected to its Ray cluster if one is named; a flag that cannot work is the
+    parser's error (Ray not installed, an address without ``--backend ray``, a cluster that does not answer)."""
+    if args.backend == "local":
+        if args.ray_address is not None:
+            parser.error("--ray-address needs --backend ray")
+        return "auto"
+    from g1_locomanip_env.parallel import connect_ray, ray_available
+
+    if not ray_available():
+        parser.error("--backend ray: Ray is not installed: pip install 'g1-locomanip[ray]' (or pip install ray)")
+    if args.ray_address is not None:
+        try:
+            connect_ray(args.ray_address)
+        except Exception as exc:  # Ray's ConnectionError and friends
+            parser.error(f"--ray-address {args.ray_address}: could not connect to a Ray cluster there ({exc})")
+    return "ray"
 
 
 # ---------------------------------------------------------------------------------------------------- output

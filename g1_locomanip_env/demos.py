@@ -57,7 +57,7 @@ import numpy as np
 
 from g1_locomanip_env import ENV_ID
 from g1_locomanip_env.env import ACTION_MODES
-from g1_locomanip_env.parallel import echo, run_parallel
+from g1_locomanip_env.parallel import BACKENDS, echo, run_parallel
 from g1_locomanip_env.policies import PolicySpec, make_policy
 from g1_locomanip_env.rollout import Trajectory, rollout
 
@@ -104,7 +104,9 @@ class CollectError(Exception):
 class CollectRequest:
     """What to collect: ``episodes`` episodes from reset seed ``seed`` into ``out`` (a Minari datasets root) as
     ``dataset_id``, in ``action_mode``, on the nominal scene if ``nominal``, cut at ``max_steps`` steps (None:
-    the env's limit), on ``workers`` parallel workers."""
+    the env's limit), on ``workers`` parallel workers of the runner's ``backend`` (``"auto"``: local processes,
+    ``"ray"``: Ray tasks; :func:`~g1_locomanip_env.parallel.run_parallel`): the dataset is the same whatever the
+    backend and the number of workers."""
 
     out: Path
     episodes: int
@@ -114,6 +116,7 @@ class CollectRequest:
     max_steps: int | None = None
     dataset_id: str = DEFAULT_DATASET_ID
     workers: int = 2
+    backend: str = "auto"
 
     def __post_init__(self) -> None:
         for name, low in (("episodes", 1), ("seed", 0), ("workers", 1)):
@@ -126,6 +129,9 @@ class CollectRequest:
         if self.action_mode not in ACTION_MODES:
             raise ValueError(f"CollectRequest.action_mode must be one of {list(ACTION_MODES)}, "
                              f"got {self.action_mode!r}")
+        if self.backend != "auto" and self.backend not in BACKENDS:
+            raise ValueError(f"CollectRequest.backend must be 'auto' or one of {sorted(BACKENDS)}, "
+                             f"got {self.backend!r}")
         object.__setattr__(self, "out", Path(self.out))
 
     @property
@@ -516,7 +522,7 @@ def collect(request: CollectRequest, *, progress: bool = True) -> dict[str, Any]
                 try:
                     run_parallel(_collect_job, jobs, workers=workers, on_result=on_result, desc="episodes",
                                  unit="ep", label=lambda job: f"seed {job[0]}", already_done=len(done),
-                                 progress=progress)
+                                 progress=progress, backend=request.backend)
                 finally:
                     _close_worker_env()
             collect_wall = time.perf_counter() - t_collect
@@ -548,6 +554,7 @@ def collect(request: CollectRequest, *, progress: bool = True) -> dict[str, Any]
         "collected_steps": collected_steps,
         "resumed_episodes": resumed,
         "workers": workers,
+        "backend": request.backend,
         "wall_s": wall,
         "collect_wall_s": collect_wall,
         "build_wall_s": build_wall,

@@ -145,6 +145,7 @@ def evaluate(
     workers: int = 1,
     on_episode: Callable[[str, dict[str, Any], int, int], None] | None = None,
     progress: bool = True,
+    backend: str = "auto",
 ) -> dict[str, list[dict[str, Any]]]:
     """The episodes of every policy on every seed: ``{label: [episode_record, ...]}`` in seed order.
 
@@ -155,6 +156,7 @@ def evaluate(
         workers: parallel workers (:func:`~g1_locomanip_env.parallel.run_parallel`).
         on_episode: ``on_episode(label, record, done, total)`` as each episode finishes (any order).
         progress: show progress bars.
+        backend: the runner's backend (``"auto"``: local processes; ``"ray"``: Ray tasks): the same records.
     """
     seeds = [int(s) for s in seeds]
     jobs = [(label, spec, seed, config) for label, spec in specs.items() for seed in seeds]
@@ -165,7 +167,8 @@ def evaluate(
 
     try:
         records = run_parallel(_episode_job, jobs, workers=workers, on_result=on_result, desc="episodes", unit="ep",
-                               label=lambda job: f"{job[0]} seed {job[2]}", progress=progress)
+                               label=lambda job: f"{job[0]} seed {job[2]}", progress=progress,
+                               backend=backend)
     finally:
         _close_cache()
     out: dict[str, list[dict[str, Any]]] = {label: [] for label in specs}

@@ -26,25 +26,36 @@ Backends (``backend=``):
   on its job (and the process runs numpy on one thread: the scripts set ``OMP_NUM_THREADS=1`` before numpy).
 * ``"auto"`` (the default): inline for one worker, processes otherwise.
 
-A new backend (e.g. Ray) is a function ``backend(fn, jobs, workers, events, label)`` that runs every job once,
-calls ``events.steps(n)`` for each report and ``events.done(index, result)`` for each result, raises
+* ``"ray"``: each job a Ray task (one CPU), at most ``workers`` of them in flight, on the Ray cluster this process
+  is connected to (:func:`connect_ray`: ``ray start`` on each node, then ``--ray-address auto`` on the head node),
+  or else on a local Ray instance of ``workers`` CPUs started for the run and shut down after it. A task whose
+  worker process dies (killed, out of memory, a node lost) is retried, up to :data:`RAY_RETRIES` times, from its
+  job: a job's result arrives once, so no job is lost or counted twice (its progress reports are deduplicated
+  too). A job that raises is not retried: the run stops as with processes, the tasks in flight cancelled. Ray is
+  an optional dependency (``pip install 'g1-locomanip[ray]'``); the other backends do not import it.
+
+A new backend is a function ``backend(fn, jobs, workers, events, label)`` that runs every job once, calls
+``events.steps(n)`` for each report and ``events.done(index, result)`` for each result, raises
 :class:`WorkerError` when a job fails, and is added to :data:`BACKENDS`.
 """
 
 from __future__ import annotations
 
+import importlib.util
 import multiprocessing as mp
 import multiprocessing.connection as mp_connection
 import os
 import signal
 import sys
 import threading
+import time
 import traceback
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from typing import Any, Protocol
 
-__all__ = ["BACKENDS", "Backend", "Events", "WorkerError", "echo", "run_parallel"]
+__all__ = ["BACKENDS", "RAY_RETRIES", "Backend", "Events", "WorkerError", "connect_ray", "echo", "ray_available",
+           "run_parallel"]
 
 
 class WorkerError(RuntimeError):
@@ -201,8 +212,118 @@ def _run_processes(fn: JobFn, jobs: Sequence[Any], workers: int, events: Events,
             conn.close()
 
 
+# ---------------------------------------------------------------------------------------------------- ray
+#: How many times a Ray task is run again after its worker process died (not after the job raised).
+RAY_RETRIES = 3
+#: A Ray task sends its progress at most this often (s): each report is a round trip to the progress queue.
+_RAY_REPORT_EVERY_S = 0.5
+
+
+def ray_available() -> bool:
+    """Whether Ray is installed (the ``ray`` extra)."""
+    return importlib.util.find_spec("ray") is not None
+
+
+def _import_ray():
+    try:
+        import ray
+    except ImportError as err:
+        raise ImportError("the ray backend needs Ray: pip install 'g1-locomanip[ray]' (or pip install ray)") from err
+    return ray
+
+
+def connect_ray(address: str | None = None, *, num_cpus: int | None = None) -> None:
+    """Connect this process to a Ray cluster: ``address`` ``"auto"`` (the cluster ``ray start`` runs on this
+    machine) or ``"HOST:PORT"`` (its head node); ``None``: a new local instance of ``num_cpus`` CPUs (Ray's
+    default: all). Once connected, the ``"ray"`` backend runs its jobs there (already connected: nothing is done).
+    """
+    ray = _import_ray()
+    if ray.is_initialized():
+        return
+    import logging
+
+    options: dict[str, Any] = {"include_dashboard": False, "logging_level": logging.WARNING}
+    if address is None:
+        ray.init(num_cpus=num_cpus, **options)
+    else:
+        ray.init(address=address, **options)
+
+
+def _ray_task(fn: JobFn, index: int, job: Any, progress: Any) -> Any:
+    """One job in a Ray worker. Its reports go to the parent as the job's running total, ``(index, total)``, at
+    most every ``_RAY_REPORT_EVERY_S``: a retried job starts its total again from 0 and the parent only counts
+    what goes beyond the largest total it has seen of that job."""
+    total, sent, last = 0, 0, time.monotonic()
+
+    def report(n: int) -> None:
+        nonlocal total, sent, last
+        total += int(n)
+        if time.monotonic() - last >= _RAY_REPORT_EVERY_S:
+            progress.put((index, total))
+            sent, last = total, time.monotonic()
+
+    result = fn(job, report)
+    if total > sent:
+        progress.put((index, total))
+    return result
+
+
+def _run_ray(fn: JobFn, jobs: Sequence[Any], workers: int, events: Events, label: Callable[[Any], str]) -> None:
+    """The jobs as Ray tasks, at most ``workers`` in flight (module docstring); the results and the progress
+    polled from the parent. On any exception the tasks in flight are cancelled (their workers killed) before it
+    propagates; a local instance started here is shut down."""
+    ray = _import_ray()
+    from ray.exceptions import RayTaskError
+    from ray.util.queue import Queue
+
+    owned = not ray.is_initialized()
+    if owned:
+        connect_ray(None, num_cpus=workers)
+    progress = Queue(actor_options={"num_cpus": 0})
+    task = ray.remote(num_cpus=1, max_retries=RAY_RETRIES, retry_exceptions=False)(_ray_task)
+    seen = [0] * len(jobs)  # the largest progress total reported by each job
+
+    def drain() -> None:
+        while not progress.empty():
+            for index, total in progress.get_nowait_batch(progress.qsize()):
+                if total > seen[index]:
+                    events.steps(total - seen[index])
+                    seen[index] = total
+
+    in_flight: dict[Any, int] = {}
+    pending = iter(range(len(jobs)))
+    try:
+        fn_ref = ray.put(fn)
+        while True:
+            while len(in_flight) < workers and (index := next(pending, None)) is not None:
+                in_flight[task.remote(fn_ref, index, jobs[index], progress)] = index
+            if not in_flight:
+                break
+            ready, _ = ray.wait(list(in_flight), num_returns=1, timeout=0.2)
+            drain()
+            for ref in ready:
+                index = in_flight.pop(ref)
+                job = jobs[index]
+                try:
+                    result = ray.get(ref)
+                except RayTaskError as err:  # the job raised (the message holds the worker's traceback)
+                    tb = str(err)
+                    raise WorkerError(f"{label(job)} failed in a Ray worker:\n{tb}", job=job, traceback=tb) from None
+                except ray.exceptions.RayError as err:  # its worker died more than RAY_RETRIES times, or Ray did
+                    raise WorkerError(f"{label(job)} was lost on Ray after {RAY_RETRIES} retries: {err}",
+                                      job=job) from None
+                drain()
+                events.done(index, result)
+    finally:
+        for ref in in_flight:
+            ray.cancel(ref, force=True)
+        ray.kill(progress.actor)
+        if owned:
+            ray.shutdown()
+
+
 #: the backends by name (:data:`Backend`)
-BACKENDS: dict[str, Backend] = {"inline": _run_inline, "process": _run_processes}
+BACKENDS: dict[str, Backend] = {"inline": _run_inline, "process": _run_processes, "ray": _run_ray}
 
 
 # ---------------------------------------------------------------------------------------------------- the runner
@@ -271,7 +392,8 @@ def run_parallel(
         label: a job's name in error messages (default ``"job <job>"``).
         already_done: jobs done before this call (resumed work): the bar starts there.
         progress: show the tqdm bars (stderr).
-        backend: ``"auto"``, ``"inline"``, ``"process"`` or another name of :data:`BACKENDS` (module docstring).
+        backend: ``"auto"``, ``"inline"``, ``"process"``, ``"ray"`` or another name of :data:`BACKENDS` (module
+            docstring).
 
     Raises:
         WorkerError: a job raised (its traceback in the message) or a worker died; the other workers are

@@ -39,10 +39,11 @@ def run_sweep(
     pushes: PushSchedule | None = None,
     on_run: Callable[[int, dict[str, Any], int], None] | None = None,
     progress: bool = True,
+    backend: str = "auto",
 ) -> dict[int, dict[str, Any]]:
     """The capstone on every seed in ``layout`` (:data:`~g1_locomanip_env.config.LAYOUT_CHOICES`), under
     ``pushes`` (drawn per seed): ``{seed: result}`` in seed order; ``on_run(seed, result, done)`` as each finishes
-    (any order)."""
+    (any order). ``backend``: the runner's (:func:`~g1_locomanip_env.parallel.run_parallel`; the same results)."""
     if solver not in SOLVERS:
         raise ValueError(f"solver must be one of {list(SOLVERS)}, got {solver!r}")
     if layout not in LAYOUT_CHOICES:
@@ -54,7 +55,7 @@ def run_sweep(
             on_run(job[0], result, done)
 
     results = run_parallel(_capstone_job, jobs, workers=workers, on_result=on_result, desc="capstones",
-                           unit="run", label=lambda job: f"seed {job[0]}", progress=progress)
+                           unit="run", label=lambda job: f"seed {job[0]}", progress=progress, backend=backend)
     runs = dict(zip((job[0] for job in jobs), results, strict=True))
     return {seed: runs[seed] for seed in sorted(runs)}
 

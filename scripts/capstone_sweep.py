@@ -23,7 +23,9 @@ import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 from g1_locomanip_env.cli import (  # noqa: E402
+    add_backend_args,
     add_push_schedule_args,
+    backend_from_args,
     positive_int,
     push_schedule_dict,
     push_schedule_from_args,
@@ -46,16 +48,19 @@ def main(argv: list[str] | None = None) -> int:
                              "and turn), or either drawn from each seed")
     parser.add_argument("--json", type=Path, default=None, help="write all results here")
     add_push_schedule_args(parser, carrying=True)
+    add_backend_args(parser)
     args = parser.parse_args(argv)
     pushes = push_schedule_from_args(args)
+    backend = backend_from_args(parser, args)
 
     t0 = time.perf_counter()
-    runs = run_sweep(args.seeds, args.solver, workers=args.workers, layout=args.layout, pushes=pushes,
+    runs = run_sweep(args.seeds, args.solver, workers=args.workers, layout=args.layout, pushes=pushes, backend=backend,
                      on_run=lambda seed, r, done: echo(format_run(seed, r, done, len(args.seeds))))
     summary = summarize_sweep(runs, wall_time_s=time.perf_counter() - t0, workers=args.workers)
     print(format_sweep(summary))
     if args.json is not None:
         write_json(args.json, {"summary": summary, "layout": args.layout, "pushes": push_schedule_dict(pushes),
+                               "backend": args.backend,
                                "runs": list(runs.values())})
     return 0
 

@@ -68,7 +68,14 @@ import sys  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 from g1_locomanip_env import ACTION_MODES  # noqa: E402
-from g1_locomanip_env.cli import dataset_id, non_negative_int, positive_int, write_json  # noqa: E402
+from g1_locomanip_env.cli import (  # noqa: E402
+    add_backend_args,
+    backend_from_args,
+    dataset_id,
+    non_negative_int,
+    positive_int,
+    write_json,
+)
 from g1_locomanip_env.demos import (  # noqa: E402
     DEFAULT_DATASET_ID,
     CollectError,
@@ -96,15 +103,17 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--max-steps", type=positive_int("--max-steps"), default=None,
                         help="cut episodes after this many steps (truncated; default: the env's 3000-step limit)")
     parser.add_argument("--json", type=Path, default=None, help="write the summary here")
+    add_backend_args(parser)
     args = parser.parse_args(argv)
     if args.out.exists() and not args.out.is_dir():
         parser.error(f"--out must be a directory, {args.out} is a file")
-    if args.workers > (os.cpu_count() or 1):
+    backend = backend_from_args(parser, args)
+    if backend == "auto" and args.workers > (os.cpu_count() or 1):
         print(f"note: --workers {args.workers} > {os.cpu_count()} cores: workers will share cores", file=sys.stderr)
 
     request = CollectRequest(out=args.out, episodes=args.episodes, seed=args.seed, action_mode=args.action_mode,
                              nominal=args.nominal, max_steps=args.max_steps, dataset_id=args.dataset_id,
-                             workers=args.workers)
+                             workers=args.workers, backend=backend)
     try:
         summary = collect(request)
     except KeyboardInterrupt:

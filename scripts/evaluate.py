@@ -32,9 +32,11 @@ from pathlib import Path  # noqa: E402
 
 from g1_locomanip_env import ACTION_MODES  # noqa: E402
 from g1_locomanip_env.cli import (  # noqa: E402
+    add_backend_args,
     add_perturbation_args,
     add_residual_args,
     argtype,
+    backend_from_args,
     non_negative_int,
     perturbation_from_args,
     positive_int,
@@ -78,6 +80,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--plot", type=Path, default=None, help="bar chart of the success rates (PNG)")
     add_perturbation_args(parser)
     add_residual_args(parser)
+    add_backend_args(parser)
     args = parser.parse_args(argv)
     try:
         config = EvalConfig(action_mode=args.action_mode, perturbation=perturbation_from_args(args),
@@ -100,8 +103,9 @@ def main(argv: list[str] | None = None) -> int:
 
     seeds = [args.seed + i for i in range(args.episodes)]
     workers = min(args.workers, len(labels) * len(seeds))
+    backend = backend_from_args(parser, args)
     t0 = time.perf_counter()
-    episodes = evaluate(specs, seeds, config, workers=workers,
+    episodes = evaluate(specs, seeds, config, workers=workers, backend=backend,
                         on_episode=lambda label, e, done, total: echo(format_episode(label, e, done, total)))
     wall = time.perf_counter() - t0
 
@@ -110,7 +114,8 @@ def main(argv: list[str] | None = None) -> int:
     print(format_table(blocks))
     print(f"\n{args.episodes} episodes per policy from seed {args.seed}, {args.action_mode} mode"
           f"{', perturbed' if config.perturbation.active else ''}"
-          f"{f', cut at {args.max_steps} steps' if args.max_steps else ''}; wall {wall:.1f} s on {workers} workers")
+          f"{f', cut at {args.max_steps} steps' if args.max_steps else ''}; wall {wall:.1f} s on {workers} workers"
+          f"{' (Ray)' if backend == 'ray' else ''}")
     if args.json is not None:
         write_json(args.json, {
             "episodes": args.episodes,
@@ -120,6 +125,7 @@ def main(argv: list[str] | None = None) -> int:
             **config.to_json(),
             "max_steps": args.max_steps,
             "workers": workers,
+            "backend": args.backend,
             "wall_time_s": wall,
             "policies": {b["policy"]: b for b in blocks},
         })

@@ -29,6 +29,8 @@ from pathlib import Path  # noqa: E402
 
 from controllers.qp import FALLBACKS  # noqa: E402
 from g1_locomanip_env.cli import (  # noqa: E402
+    add_backend_args,
+    backend_from_args,
     non_negative_float,
     non_negative_int,
     positive_float,
@@ -61,7 +63,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--noise-std", type=non_negative_float("--noise-std"), default=0.3,
                         help="noise: std of the Gaussian noise on the expert's action (default 0.3)")
     parser.add_argument("--json", type=Path, default=None, help="write the results here")
+    add_backend_args(parser)
     args = parser.parse_args(argv)
+    backend = backend_from_args(parser, args)
 
     params = {"bangbang": (("switch_every", args.switch_every),),
               "ou": (("theta", args.ou_theta), ("sigma", args.ou_sigma)),
@@ -70,7 +74,7 @@ def main(argv: list[str] | None = None) -> int:
     config = EvalConfig(action_mode=args.mode, max_steps=args.max_steps)
     seeds = [args.seed + i for i in range(args.episodes)]
     t0 = time.perf_counter()
-    episodes = evaluate({spec.label: spec}, seeds, config, workers=args.workers,
+    episodes = evaluate({spec.label: spec}, seeds, config, workers=args.workers, backend=backend,
                         on_episode=lambda label, e, done, total: echo(format_episode(label, e, done, total)))
     wall = time.perf_counter() - t0
     block = summarize(spec.label, spec, episodes[spec.label])
@@ -88,6 +92,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.json is not None:
         write_json(args.json, {"mode": args.mode, "policy": args.policy, "params": dict(params), "seed": args.seed,
                                "seeds": seeds, "max_steps": args.max_steps, "workers": args.workers,
+                               "backend": args.backend,
                                "wall_time_s": wall, **block})
     return 0
 

@@ -33,6 +33,17 @@ def pytest_collection_modifyitems(config, items):
 
 
 @pytest.fixture(scope="session")
+def ray_local():
+    """A local Ray instance of 2 CPUs for the session's tests of the ``ray`` backend (skipped without Ray)."""
+    ray = pytest.importorskip("ray")
+    from g1_locomanip_env.parallel import connect_ray
+
+    connect_ray(None, num_cpus=2)
+    yield ray
+    ray.shutdown()
+
+
+@pytest.fixture(scope="session")
 def robot() -> G1WholeBodyModel:
     return G1WholeBodyModel()
 

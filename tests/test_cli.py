@@ -157,6 +157,11 @@ def test_rl_reexports_the_flag_groups():
     ("capstone_sweep.py", ["--layout", "behind"], "argument --layout: invalid choice: 'behind'"),
     ("evaluate.py", ["--policy", "zero", "--layout", "up"], "argument --layout: invalid choice: 'up'"),
     ("run_scenario.py", ["capstone", "--layout", "up"], "argument --layout: invalid choice: 'up'"),
+    ("evaluate.py", ["--policy", "zero", "--ray-address", "auto"], "--ray-address needs --backend ray"),
+    ("capstone_sweep.py", ["--backend", "ray", "--ray-address", "nowhere"],
+     "--ray-address: must be 'auto' or HOST:PORT"),
+    ("collect_demos.py", ["--episodes", "1", "--out", "{tmp}/out", "--backend", "spark"],
+     "argument --backend: invalid choice: 'spark'"),
 ])
 def test_every_script_refuses_a_bad_flag(script, argv, message, tmp_path):
     argv = [a.replace("{tmp}", str(tmp_path)) for a in argv]

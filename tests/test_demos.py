@@ -241,6 +241,15 @@ def test_two_workers_collect_the_same_episodes(residual, tmp_path):
     assert strip(summary) == strip(residual[1])
 
 
+def test_ray_collects_the_same_dataset(residual, ray_local, tmp_path):
+    """Ray tasks (a local instance of 2 CPUs) give bit for bit the episodes of this process."""
+    summary = _collect(tmp_path / "ray", workers=2, backend="ray")
+    assert summary["backend"] == "ray" and summary["collected_episodes"] == 2
+    _assert_same_episodes(_dataset(residual[0]), _dataset(tmp_path / "ray"), skip=TIMING)
+    strip = lambda s: [{k: v for k, v in e.items() if k != "wall_s"} for e in s["episodes_detail"]]  # noqa: E731
+    assert strip(summary) == strip(residual[1])
+
+
 def test_task_mode_actions_are_the_experts_commands(tmp_path):
     _collect(tmp_path / "task", action_mode="task", nominal=True, episodes=1)
     ds = _dataset(tmp_path / "task")
@@ -327,7 +336,8 @@ def test_ctrl_c_keeps_finished_episodes_and_a_rerun_completes(tmp_path):
 
 
 @pytest.mark.parametrize("field, value", [
-    ("episodes", 0), ("workers", 0), ("workers", "two"), ("max_steps", -5), ("seed", -1), ("action_mode", "joystick"),
+    ("episodes", 0), ("workers", 0), ("workers", "two"), ("backend", "dask"), ("max_steps", -5), ("seed", -1),
+    ("action_mode", "joystick"),
 ])
 def test_a_bad_request_is_a_clear_error(tmp_path, field, value):
     request = {"out": tmp_path / "out", "episodes": 1, field: value}

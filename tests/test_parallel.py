@@ -1,5 +1,7 @@
 """g1_locomanip_env.parallel: the runner's contract (job order, errors with the worker's traceback, terminated
-workers, progress in the parent) on its process backend, and the same results inline."""
+workers, progress in the parent) on its process backend, the same results inline, and on Ray (a local instance of
+2 CPUs: the same results and progress, a failed job stops the run, a killed worker's job is retried once and
+counted once)."""
 
 import os
 import time
@@ -53,6 +55,18 @@ def _sleep_or_fail(job: tuple[str, str], report) -> int:
 
 def _die(job: int, report) -> int:
     os._exit(3)
+
+
+def _die_once(job: tuple[int, str], report) -> int:
+    """Reports 5, then job 1's first attempt kills its worker process (a marker file says it did); then 5 more."""
+    index, marker = job
+    report(5)
+    first = Path(f"{marker}.{index}")
+    if index == 1 and not first.exists():
+        first.touch()
+        os.kill(os.getpid(), 9)
+    report(5)
+    return index
 
 
 def _assert_gone(pid: int) -> None:
@@ -132,5 +146,44 @@ def test_bad_arguments_are_clear_errors():
     with pytest.raises(ValueError, match="workers must be an integer >= 1"):
         run_parallel(_square, [1], workers=0)
     with pytest.raises(ValueError, match="backend must be 'auto' or one of"):
-        run_parallel(_square, [1], workers=1, backend="ray")
+        run_parallel(_square, [1], workers=1, backend="dask")
     assert run_parallel(_square, [], workers=2) == []
+
+
+# ---------------------------------------------------------------------------------------------------- ray
+def test_ray_gives_the_results_and_progress_of_the_processes(ray_local, capsys):
+    reported: list[int] = []
+    done: list[int] = []
+    jobs = [1, 2, 3, 4, 5]
+    results = run_parallel(_square, jobs, workers=2, backend="ray", on_progress=reported.append,
+                           on_result=lambda job, result, n: done.append(n), desc="squares")
+    assert results == run_parallel(_square, jobs, workers=2, progress=False, backend="process") == [1, 4, 9, 16, 25]
+    assert sum(reported) == 15 and done == [1, 2, 3, 4, 5]
+    err = capsys.readouterr().err
+    assert "squares: 100%" in err and "5/5" in err and "15step" in err
+
+
+def test_ray_a_killed_worker_loses_no_job_and_duplicates_none(ray_local, tmp_path):
+    marker = str(tmp_path / "killed")
+    reported: list[int] = []
+    finished: list[int] = []
+    jobs = [(i, marker) for i in range(4)]
+    results = run_parallel(_die_once, jobs, workers=2, backend="ray", progress=False, on_progress=reported.append,
+                           on_result=lambda job, result, n: finished.append(result))
+    assert Path(f"{marker}.1").exists()  # job 1's first worker was killed
+    assert results == [0, 1, 2, 3] and sorted(finished) == [0, 1, 2, 3]  # each result once
+    assert sum(reported) == 40  # the killed attempt's report is not counted twice
+
+
+def test_ray_a_failed_job_stops_the_run_with_its_traceback(ray_local, tmp_path):
+    pidfile = str(tmp_path / "sleeper.pid")
+    jobs = [("sleep", pidfile), ("fail", pidfile)]
+    t0 = time.monotonic()
+    with pytest.raises(WorkerError) as exc:
+        run_parallel(_sleep_or_fail, jobs, workers=2, backend="ray", progress=False,
+                     label=lambda job: f"the {job[0]} job")
+    assert time.monotonic() - t0 < 30  # the sleeper was cancelled, not waited for
+    assert exc.value.job == jobs[1]
+    message = str(exc.value)
+    assert message.startswith("the fail job failed in a Ray worker")
+    assert "ValueError: boom from a job" in message and "_sleep_or_fail" in message

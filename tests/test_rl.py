@@ -86,6 +86,14 @@ def test_model_episodes_do_not_depend_on_the_workers(trained):
     assert all(_no_wall(in_workers[label]) == _no_wall(in_process[label]) for label in specs)
 
 
+def test_ray_evaluates_the_same_episodes(trained, ray_local):
+    """Ray tasks (a local instance of 2 CPUs) give the records of this process, a saved model's included."""
+    specs = {"zero": PolicySpec(kind="zero"), "model": policy_spec(str(trained))}
+    on_ray = evaluate(specs, [3, 4], EvalConfig(max_steps=20), workers=2, progress=False, backend="ray")
+    in_process = evaluate(specs, [3, 4], EvalConfig(max_steps=20), workers=1, progress=False)
+    assert all(_no_wall(on_ray[label]) == _no_wall(in_process[label]) for label in specs)
+
+
 def test_a_model_policy_acts_on_normalised_observations(trained):
     """The model's deterministic action on the statistics' normalised observation, in an in-process rollout."""
     spec = policy_spec(str(trained))

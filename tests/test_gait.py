@@ -7,7 +7,7 @@ import pytest
 
 from controllers.gait import FootstepConfig, GaitConfig, Pose2D, PreviewController, SwingTrajectory, WalkingPattern
 from controllers.gait.footsteps import midpoint, plan_footsteps
-from controllers.gait.support import convex_hull, signed_distance
+from controllers.gait.support import clamp_into, convex_hull, signed_distance
 
 LEFT, RIGHT = Pose2D(0.0, 0.115, 0.0), Pose2D(0.0, -0.115, 0.0)
 
@@ -150,3 +150,39 @@ def test_support_polygon_distance():
     assert signed_distance([0.5, 0.5], square) == pytest.approx(0.5)
     assert signed_distance([0.9, 0.5], square) == pytest.approx(0.1)
     assert signed_distance([1.5, 0.5], square) == pytest.approx(-0.5)
+    assert signed_distance([2.0, 2.0], square) == pytest.approx(-np.sqrt(2.0))  # nearest: a vertex
+    assert signed_distance([0.5, 0.5], square[:2]) == pytest.approx(-0.5)  # a segment has no inside
+    assert signed_distance([0.5, 0.5], square[:1]) == pytest.approx(-np.sqrt(0.5))
+
+
+def _brute_signed_distance(p, hull):
+    """The distance to the boundary sampled densely along every edge, signed by the edges' sides."""
+    n, s = len(hull), np.linspace(0.0, 1.0, 20001)[:, None]
+    boundary = np.concatenate([hull[i] + s * (hull[(i + 1) % n] - hull[i]) for i in range(n)])
+    edges, rel = np.roll(hull, -1, axis=0) - hull, p - hull
+    inside = bool((edges[:, 0] * rel[:, 1] - edges[:, 1] * rel[:, 0] >= 0).all())
+    d = np.linalg.norm(boundary - p, axis=1).min()
+    return d if inside else -d
+
+
+def test_support_polygon_distance_and_clamp_on_random_polygons():
+    """signed_distance against a dense sampling of the boundary; clamp_into's closed form: the result lies on the
+    segment to the centroid, ``margin`` inside, and no point further along that segment is."""
+    rng = np.random.default_rng(7)
+    for _ in range(200):
+        hull = convex_hull(rng.normal(size=(int(rng.integers(3, 9)), 2)) * rng.uniform(0.02, 0.3))
+        if len(hull) < 3:
+            continue
+        p, margin = rng.normal(size=2) * 0.3, rng.uniform(0.0, 0.02)
+        assert signed_distance(p, hull) == pytest.approx(_brute_signed_distance(p, hull), abs=1e-4)
+        centre = hull.mean(axis=0)
+        q = clamp_into(p, hull, margin)
+        if signed_distance(p, hull) >= margin:
+            assert q is p or np.array_equal(q, p)
+        elif signed_distance(centre, hull) < margin:
+            np.testing.assert_array_equal(q, centre)
+        else:
+            s = (q - centre) @ (p - centre) / ((p - centre) @ (p - centre))
+            np.testing.assert_allclose(q, centre + s * (p - centre), atol=1e-12)  # on the segment
+            assert signed_distance(q, hull) == pytest.approx(margin, abs=1e-12)  # margin inside, exactly
+            assert signed_distance(centre + (s + 1e-6) * (p - centre), hull) < margin  # and no further

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import NDArray
 
@@ -29,43 +31,60 @@ def convex_hull(points: NDArray[np.float64]) -> NDArray[np.float64]:
     return np.array(lower[:-1] + upper[:-1])
 
 
-def _segment_distance(p, a, b) -> float:
-    ab = b - a
-    t = np.clip(np.dot(p - a, ab) / max(np.dot(ab, ab), 1e-18), 0.0, 1.0)
-    return float(np.linalg.norm(p - (a + t * ab)))
+def _vertices(hull: NDArray[np.float64]) -> list[tuple[float, float]]:
+    return [(float(x), float(y)) for x, y in np.asarray(hull, dtype=float).reshape(-1, 2)]
 
 
 def signed_distance(point: NDArray[np.float64], hull: NDArray[np.float64]) -> float:
     """Distance (m) from ``point`` to the boundary of the convex polygon ``hull`` (CCW): positive inside,
-    negative outside. A degenerate hull (fewer than three vertices) has no inside."""
-    p = np.asarray(point, dtype=float)
-    n = len(hull)
+    negative outside. A degenerate hull (fewer than three vertices) has no inside.
+
+    In Python floats: a hull has a handful of vertices (a foot's 4, both feet's 6-8), where numpy's cost per call
+    is most of the time."""
+    px, py = float(point[0]), float(point[1])
+    verts = _vertices(hull)
+    n = len(verts)
     if n == 0:
-        return -np.inf
+        return -math.inf
     if n == 1:
-        return -float(np.linalg.norm(p - hull[0]))
-    edges = [(hull[i], hull[(i + 1) % n]) for i in range(n if n > 2 else 1)]
-    dist = min(_segment_distance(p, a, b) for a, b in edges)
-    if n < 3:
-        return -dist
-    inside = all((b[0] - a[0]) * (p[1] - a[1]) - (b[1] - a[1]) * (p[0] - a[0]) >= 0 for a, b in edges)
+        return -math.hypot(px - verts[0][0], py - verts[0][1])
+    dist, inside = math.inf, n >= 3
+    for i in range(n if n > 2 else 1):
+        ax, ay = verts[i]
+        bx, by = verts[(i + 1) % n]
+        abx, aby, apx, apy = bx - ax, by - ay, px - ax, py - ay
+        t = min(max((apx * abx + apy * aby) / max(abx * abx + aby * aby, 1e-18), 0.0), 1.0)
+        dist = min(dist, math.hypot(apx - t * abx, apy - t * aby))
+        inside = inside and abx * apy - aby * apx >= 0.0
     return dist if inside else -dist
 
 
 def clamp_into(point: NDArray[np.float64], hull: NDArray[np.float64], margin: float = 0.0) -> NDArray[np.float64]:
     """``point`` if it is at least ``margin`` inside the convex polygon ``hull`` (CCW), else the point on the
-    segment from ``point`` to the polygon's centroid that is ``margin`` inside (found by bisection)."""
+    segment from ``point`` to the polygon's centroid that is ``margin`` inside (the centroid itself if that is
+    not).
+
+    In closed form: inside a convex polygon, the distance to the boundary is the smallest distance to an edge's
+    line, so "``margin`` inside" is ``n_i . (x - a_i) <= -margin`` for every edge ``i`` (``n_i`` its outward unit
+    normal, ``a_i`` its first vertex); along ``x = c + s (p - c)`` each edge the segment runs towards bounds
+    ``s``, and the point is at the smallest bound."""
     p = np.asarray(point, dtype=float)
     if len(hull) < 3 or signed_distance(p, hull) >= margin:
         return p
-    centre = hull.mean(axis=0)
+    centre = np.asarray(hull, dtype=float).mean(axis=0)
     if signed_distance(centre, hull) < margin:
         return centre
-    lo, hi = 0.0, 1.0  # fraction of the way from the centre to the point
-    for _ in range(30):
-        mid = 0.5 * (lo + hi)
-        if signed_distance(centre + mid * (p - centre), hull) >= margin:
-            lo = mid
-        else:
-            hi = mid
-    return centre + lo * (p - centre)
+    cx, cy = float(centre[0]), float(centre[1])
+    dx, dy = float(p[0]) - cx, float(p[1]) - cy
+    verts = _vertices(hull)
+    s = 1.0
+    for i, (ax, ay) in enumerate(verts):
+        bx, by = verts[(i + 1) % len(verts)]
+        length = math.hypot(bx - ax, by - ay)
+        if length == 0.0:
+            continue
+        nx, ny = (by - ay) / length, (ax - bx) / length  # outward: the hull is counter-clockwise
+        towards = nx * dx + ny * dy
+        if towards > 0.0:
+            s = min(s, (nx * (ax - cx) + ny * (ay - cy) - margin) / towards)
+    return centre + max(s, 0.0) * (p - centre)

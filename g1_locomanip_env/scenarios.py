@@ -206,6 +206,7 @@ def run_stand(
     seed: int = 0,
     solver: str = "proxsuite",
     video: Path | None = None,
+    video_quality: str = "fast",
     qp: QPConfig | None = None,
     config: WbcConfig | None = None,
     step_recovery: bool | RecoveryConfig = False,
@@ -234,7 +235,7 @@ in ``push_direction`` (a name or degrees: :func:`push_direction_deg`; in the rob
     if qp is not None:
         config = replace(config or WbcConfig(), qp=qp)
     sim, controller, loop = standing_setup(solver=solver, config=config)
-    recorder = StateRecorder(sim, video)
+    recorder = StateRecorder(sim, video, quality=video_quality)
     pelvis = sim.pelvis_body
     heading = planar_pose(controller.robot.placement(controller.robot.frame_id("pelvis"))).yaw + math.radians(
         direction_deg)
@@ -322,6 +323,7 @@ def run_reach(
     reach_seconds: float = 1.5,
     start_s: float = 0.0,
     video: Path | None = None,
+    video_quality: str = "fast",
 ) -> dict:
     """Reach with one hand, in double support, to its nominal position plus ``target_offset`` (pelvis frame, m).
 
@@ -347,7 +349,7 @@ def run_reach(
             f"{start_s}, {reach_seconds}"
         )
     sim, controller, loop = standing_setup(solver=solver, core=core)
-    recorder = StateRecorder(sim, video)
+    recorder = StateRecorder(sim, video, quality=video_quality)
     task = controller.hands[f"{hand}_rubber_hand"]
     controller.set_hand_active(task.frame, True)
     robot = controller.robot
@@ -403,6 +405,7 @@ def run_walk(
     seed: int = 0,
     solver: str = "proxsuite",
     video: Path | None = None,
+    video_quality: str = "fast",
     settle_s: float = 1.0,
     gait: GaitConfig | None = None,
     pushes: PushSchedule | None = None,
@@ -435,7 +438,7 @@ def run_walk(
         field = {"forward": "step_length", "backward": "back_step_length"}.get(direction, "side_step_length")
         gait = replace(gait, footsteps=replace(gait.footsteps, **{field: step_length}))
     tracker = GaitTracker(controller, gait, step_adjustment=step_adjustment)
-    recorder = StateRecorder(sim, video)
+    recorder = StateRecorder(sim, video, quality=video_quality)
     robot = controller.robot
     start = feet_midpoint(robot)
     ux, uy = WALK_DIRECTIONS[direction]
@@ -535,6 +538,7 @@ def run_capstone(
     object_mass: float | None = None,
     solver: str = "proxsuite",
     video: Path | None = None,
+    video_quality: str = "fast",
     plots: Path | None = None,
     max_seconds: float = 90.0,
     criteria: TaskCriteria | None = None,
@@ -558,7 +562,9 @@ def run_capstone(
     ``step_recovery``: the expert steps when a push moves the capture point out of its feet while it stands (the
     task then ends as FAILED, standing: ``metrics.recovery_steps``); False: it does not.
 
-    ``video``: an mp4 of the run (camera ``capstone``, 768 x 576, 25 fps), rendered after it from the states
+    ``video``: an mp4 of the run (camera ``capstone``, 768 x 576, 25 fps; ``video_quality`` ``"fast"``: no floor
+    reflection and no shadow, ``"full"``: both, :data:`~g1_locomanip_env.sim.RENDER_QUALITIES`), rendered after it
+    from the states
     recorded on the way (:class:`~g1_locomanip_env.video.StateRecorder`, two processes): the run's wall time and
     per-stage timings do not include rendering. ``progress``: bars on stderr, the simulated seconds and phase
     while the run goes, then the video's frames (None: only when stderr is a terminal).
@@ -575,7 +581,7 @@ def run_capstone(
     sim.yardstick_every = 500  # bare mj_step samples across the run (the JSON's bare_mj_step_ms)
     expert = LocoManipExpert(sim, solver=solver, step_recovery=step_recovery)
     # multiples of 16: the video encoder takes them as they are
-    recorder = StateRecorder(sim, video, camera="capstone", size=(768, 576), progress=progress)
+    recorder = StateRecorder(sim, video, camera="capstone", size=(768, 576), progress=progress, quality=video_quality)
     pusher = _pusher(pushes, seed)
     robot, dt = sim.robot, sim.timestep
     n_ticks = round(max_seconds / dt)

@@ -35,7 +35,13 @@ from g1_locomanip_env.bridge import MujocoPinocchioBridge
 from g1_locomanip_env.config import SceneConfig, SimConfig
 from g1_locomanip_env.scene import STAND_KEY, build_model
 
-__all__ = ["G1Sim"]
+__all__ = ["RENDER_QUALITIES", "G1Sim"]
+
+#: How frames are drawn: ``"full"``, the floor's reflection and the sun's shadow (MuJoCo's defaults); ``"fast"``,
+#: neither. Software GL (llvmpipe) spends its time on the geometry, the robot's 290k mesh triangles, drawn once per
+#: pass: the shadow map and the reflection are two more passes, and a frame costs ~2.8x as much (768 x 576: 1.31
+#: against 0.47 CPU-s, measured); the frame size matters little.
+RENDER_QUALITIES = ("full", "fast")
 
 #: MuJoCo's warnings that it reset the simulation.
 _UNSTABLE = (mujoco.mjtWarning.mjWARN_BADQPOS, mujoco.mjtWarning.mjWARN_BADQVEL, mujoco.mjtWarning.mjWARN_BADQACC)
@@ -246,13 +252,20 @@ class G1Sim:
         """Names of the scene's cameras."""
         return [self.model.camera(i).name for i in range(self.model.ncam)]
 
-    def render(self, camera: str = "track", width: int = 640, height: int = 480) -> NDArray[np.uint8]:
-        """An RGB frame (height, width, 3) of the present state from ``camera`` (off-screen: ``MUJOCO_GL=egl``)."""
+    def render(self, camera: str = "track", width: int = 640, height: int = 480, *,
+               quality: str = "full") -> NDArray[np.uint8]:
+        """An RGB frame (height, width, 3) of the present state from ``camera`` (off-screen: ``MUJOCO_GL=egl``),
+        drawn with or without reflection and shadow (``quality``, :data:`RENDER_QUALITIES`)."""
         if camera not in self.cameras:
             raise ValueError(f"camera must be one of {self.cameras}, got {camera!r}")
+        if quality not in RENDER_QUALITIES:
+            raise ValueError(f"quality must be one of {list(RENDER_QUALITIES)}, got {quality!r}")
         renderer = self._renderers.get((width, height))
         if renderer is None:
             renderer = self._renderers[(width, height)] = mujoco.Renderer(self.model, height=height, width=width)
+        full = quality == "full"
+        renderer.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = full
+        renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = full
         renderer.update_scene(self.data, camera=camera)
         return renderer.render()
 

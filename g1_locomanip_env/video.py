@@ -56,7 +56,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from g1_locomanip_env.config import SceneConfig, SimConfig
-from g1_locomanip_env.sim import G1Sim
+from g1_locomanip_env.sim import RENDER_QUALITIES, G1Sim
 
 __all__ = ["CHUNK_FRAMES", "VIDEO_WORKERS", "RenderSpec", "StateRecorder", "render_states", "write_video"]
 
@@ -69,13 +69,15 @@ CHUNK_FRAMES = 25
 @dataclass(frozen=True, kw_only=True)
 class RenderSpec:
     """What a renderer needs to rebuild the scene of a run and draw it: the run's ``scene`` and ``sim`` configs,
-    the ``camera`` (a camera of the scene, e.g. ``"track"``) and the frame size in pixels."""
+    the ``camera`` (a camera of the scene, e.g. ``"track"``), the frame size in pixels and the ``quality``
+    (:data:`~g1_locomanip_env.sim.RENDER_QUALITIES`: with or without reflection and shadow)."""
 
     scene: SceneConfig
     sim: SimConfig
     camera: str = "track"
     width: int = 640
     height: int = 480
+    quality: str = "full"
 
     def __post_init__(self) -> None:
         if not isinstance(self.scene, SceneConfig):
@@ -86,15 +88,18 @@ class RenderSpec:
             value = getattr(self, name)
             if not isinstance(value, int) or isinstance(value, bool) or not 16 <= value <= 4096:
                 raise ValueError(f"RenderSpec.{name} must be an int in [16, 4096] (pixels), got {value!r}")
+        if self.quality not in RENDER_QUALITIES:
+            raise ValueError(f"RenderSpec.quality must be one of {list(RENDER_QUALITIES)}, got {self.quality!r}")
 
     @classmethod
-    def of(cls, sim: G1Sim, camera: str = "track", size: tuple[int, int] = (640, 480)) -> RenderSpec:
+    def of(cls, sim: G1Sim, camera: str = "track", size: tuple[int, int] = (640, 480),
+           quality: str = "full") -> RenderSpec:
         """The spec of ``sim``'s present scene, checked: ``camera`` must be one of ``sim.cameras``."""
         if camera not in sim.cameras:
             raise ValueError(f"camera must be one of {sim.cameras}, got {camera!r}")
         if len(size) != 2:
             raise ValueError(f"size must be (width, height) in pixels, got {size!r}")
-        return cls(scene=sim.scene, sim=sim.config, camera=camera, width=size[0], height=size[1])
+        return cls(scene=sim.scene, sim=sim.config, camera=camera, width=size[0], height=size[1], quality=quality)
 
 
 # ---------------------------------------------------------------------------------------------------- rendering
@@ -106,7 +111,7 @@ class _Renderer:
         self.sim = G1Sim(spec.scene, spec.sim)
         if spec.camera not in self.sim.cameras:
             raise ValueError(f"camera must be one of {self.sim.cameras}, got {spec.camera!r}")
-        self.sim.render(spec.camera, spec.width, spec.height)  # thrown away: a new renderer's first frame is off
+        self.sim.render(spec.camera, spec.width, spec.height, quality=spec.quality)  # thrown away: see the module
 
     def render(self, states: NDArray[np.float64]) -> NDArray[np.uint8]:
         """Frames (n, height, width, 3) of ``states`` (n, nq): ``qpos``, ``mj_forward``, :meth:`G1Sim.render`."""
@@ -118,7 +123,7 @@ class _Renderer:
         for i, qpos in enumerate(states):
             sim.data.qpos[:] = qpos
             mujoco.mj_forward(sim.model, sim.data)
-            frames[i] = sim.render(s.camera, s.width, s.height)
+            frames[i] = sim.render(s.camera, s.width, s.height, quality=s.quality)
         return frames
 
     def close(self) -> None:
@@ -221,8 +226,9 @@ class StateRecorder:
     is a terminal). With ``path`` None it records nothing.
 
     ``camera`` is one of the scene's cameras; ``size`` is (width, height) in pixels (multiples of 16: the video
-    encoder takes them as they are). The scene is the sim's when the recorder is made (a scene change during the
-    run, as :meth:`G1Sim.reset` with another scene, is not followed).
+    encoder takes them as they are); ``quality`` with or without reflection and shadow
+    (:data:`~g1_locomanip_env.sim.RENDER_QUALITIES`). The scene is the sim's when the recorder is made (a scene
+    change during the run, as :meth:`G1Sim.reset` with another scene, is not followed).
     """
 
     def __init__(
@@ -235,13 +241,14 @@ class StateRecorder:
         size: tuple[int, int] = (640, 480),
         workers: int = VIDEO_WORKERS,
         progress: bool | None = None,
+        quality: str = "full",
     ) -> None:
         if not isinstance(fps, int) or isinstance(fps, bool) or fps < 1:
             raise ValueError(f"fps must be an integer >= 1, got {fps!r}")
         if not isinstance(workers, int) or isinstance(workers, bool) or workers < 1:
             raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
         self.sim, self.path = sim, None if path is None else Path(path)
-        self.spec = RenderSpec.of(sim, camera, size)
+        self.spec = RenderSpec.of(sim, camera, size, quality)
         self.every = max(1, round(1.0 / (fps * sim.timestep)))
         self.fps, self.workers, self.progress = fps, workers, progress
         self._states: list[NDArray[np.float64]] = []

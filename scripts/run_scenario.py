@@ -38,6 +38,7 @@ from g1_locomanip_env.scenarios import (
     run_stand,
     run_walk,
 )
+from g1_locomanip_env.sim import RENDER_QUALITIES
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -48,6 +49,9 @@ def _parser() -> argparse.ArgumentParser:
         p.add_argument("--seed", type=int, default=0)
         p.add_argument("--json", type=Path, help="write the result here (it is printed either way)")
         p.add_argument("--video", type=Path, help="render an mp4 of the run")
+        p.add_argument("--video-quality", choices=list(RENDER_QUALITIES), default="fast",
+                       help="fast (default): no floor reflection and no shadow, ~2.8x cheaper to render in software "
+                            "GL; full: both")
         p.add_argument("--solver", choices=list(SOLVERS), default="proxsuite")
 
     stand = sub.add_parser("stand", help="double-support balance, optionally pushed at the pelvis")
@@ -147,6 +151,7 @@ def main(argv: list[str] | None = None) -> int:
                 seed=args.seed,
                 solver=args.solver,
                 video=args.video,
+                video_quality=args.video_quality,
                 step_recovery=args.step_recovery,
             )
         elif args.scenario == "reach":
@@ -157,6 +162,7 @@ def main(argv: list[str] | None = None) -> int:
                 seed=args.seed,
                 solver=args.solver,
                 video=args.video,
+                video_quality=args.video_quality,
             )
         elif args.scenario == "capstone":
             result = run_capstone(
@@ -165,6 +171,7 @@ def main(argv: list[str] | None = None) -> int:
                 object_mass=args.object_mass,
                 solver=args.solver,
                 video=args.video,
+                video_quality=args.video_quality,
                 plots=args.plots,
                 max_seconds=args.max_seconds,
                 layout=args.layout,
@@ -180,6 +187,7 @@ def main(argv: list[str] | None = None) -> int:
                 seed=args.seed,
                 solver=args.solver,
                 video=args.video,
+                video_quality=args.video_quality,
                 pushes=push_schedule_from_args(args),
             )
     except ValueError as exc:

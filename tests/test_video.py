@@ -61,6 +61,28 @@ def test_the_mp4_has_a_frame_per_state_in_order(falling_run):
     assert error.diagonal().max() < 5.0  # mean grey levels, of 255 (small frames compress coarsely)
 
 
+def test_fast_quality_draws_no_reflection_or_shadow_and_the_workers_agree(falling_run):
+    """``quality="fast"``: the workers' frames are the in-loop fast frames; they differ from the full ones where
+    the floor reflected and the shadow fell, and a full frame after a fast one (the same cached renderer) is the
+    full frame again."""
+    sim, recorder, in_loop = falling_run
+    states = recorder.states[:2]
+    spec = RenderSpec(scene=recorder.spec.scene, sim=recorder.spec.sim, camera="track", width=SIZE[0],
+                      height=SIZE[1], quality="fast")
+    fast = np.concatenate(list(render_states(spec, states, workers=1)))
+    for i, qpos in enumerate(states):
+        sim.data.qpos[:] = qpos
+        sim.forward()
+        np.testing.assert_array_equal(sim.render("track", *SIZE, quality="fast"), fast[i])
+        np.testing.assert_array_equal(sim.render("track", *SIZE), in_loop[i])  # full again
+        changed = np.abs(fast[i].astype(int) - in_loop[i].astype(int)).max(axis=2) > 8
+        assert 0.005 < changed.mean() < 0.95  # the floor (its reflection) and the shadow, not the whole picture
+    with pytest.raises(ValueError, match=r"quality must be one of \['full', 'fast'\]"):
+        sim.render("track", *SIZE, quality="draft")
+    with pytest.raises(ValueError, match="RenderSpec.quality must be one of"):
+        RenderSpec(scene=spec.scene, sim=spec.sim, quality="draft")
+
+
 def test_recording_needs_a_path_and_checks_its_arguments(sim, tmp_path):
     recorder = StateRecorder(sim, None)
     recorder.maybe_capture(0)

@@ -88,7 +88,11 @@ class G1WholeBodyModel:
         self._q_view, self._v_view = self._q.view(), self._v.view()
         self._q_view.flags.writeable = self._v_view.flags.writeable = False
         self._a0 = np.zeros(self.nv)
-        self._lower_mask = np.tri(self.nv, k=-1, dtype=bool)
+        # CRBA fills M's upper triangle: the lower one is copied from it, as flat indices into M's memory (either
+        # order), one gather per update instead of a masked copy of the whole matrix
+        at = np.arange(self.nv * self.nv).reshape(self.nv, self.nv, order="F" if self.data.M.flags.f_contiguous else "C")
+        lower = np.tri(self.nv, k=-1, dtype=bool)
+        self._M_lower, self._M_upper = at[lower], at.T[lower]
         self._centroidal_revision = -1  # the revision Ag, dAg were computed at (centroidal_map)
         self._robot_mass = self.total_mass
         self._payload: tuple[int, pin.Inertia] | None = None  # (joint id, the joint's own inertia before)
@@ -132,7 +136,8 @@ class G1WholeBodyModel:
         pin.computeAllTerms(m, d, q, v)  # M (upper triangle), nle, joint Jacobians, com, Jcom, energies
         pin.centerOfMass(m, d, q, v, self._a0)  # second-order kinematics at qdd = 0: drifts in d.a, d.acom
         pin.updateFramePlacements(m, d)
-        np.copyto(d.M, d.M.T, where=self._lower_mask)  # CRBA fills the upper triangle only
+        M = d.M.ravel(order="K")  # a view of M's memory
+        M[self._M_lower] = M[self._M_upper]  # CRBA fills the upper triangle only
         self._q[:] = q
         self._v[:] = v
         self.update_count += 1

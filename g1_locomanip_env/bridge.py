@@ -46,9 +46,16 @@ class MujocoPinocchioBridge:
         if not np.array_equal(trn, [model.joint(n).id for n in ACTUATED_JOINTS]):
             raise ValueError("each actuator must drive the joint of the same name")
         self.tau_limit = model.actuator_ctrlrange[self._actuator, 1].copy()  # (na,) N m
+        self._tau_low = -self.tau_limit
         #: MuJoCo dof indices of the robot, in Pinocchio's v order.
         self.mj_dofs = np.concatenate([np.arange(self._base_v, self._base_v + 6), self._joint_v])
         self._R = np.zeros(9)
+        b = self._base_q
+        #: qpos entries of Pinocchio's q, in its order: position, quaternion (w, x, y, z) -> (x, y, z, w), joints
+        self._q_from = np.concatenate([np.arange(b, b + 3), np.arange(b + 4, b + 7), [b + 3], self._joint_q])
+        #: the actuators' ctrl entries as a slice when they are consecutive (the usual case), else the index array
+        a = self._actuator
+        self._ctrl = slice(int(a[0]), int(a[0]) + len(a)) if np.array_equal(a, np.arange(a[0], a[0] + len(a))) else a
 
     # ------------------------------------------------------------------ state
     def base_rotation(self, data: mujoco.MjData) -> NDArray[np.float64]:
@@ -58,17 +65,11 @@ class MujocoPinocchioBridge:
 
     def state(self, data: mujoco.MjData) -> RobotState:
         """Pinocchio ``(q, v)`` of the robot in ``data``."""
-        qpos, qvel = data.qpos, data.qvel
-        b, bv = self._base_q, self._base_v
-        q = np.empty(self.nq)
-        q[0:3] = qpos[b : b + 3]
-        q[3:6] = qpos[b + 4 : b + 7]  # NOTE: (w, x, y, z) -> (x, y, z, w)
-        q[6] = qpos[b + 3]
-        q[7:] = qpos[self._joint_q]
-        v = np.empty(self.nv)
-        v[0:3] = self.base_rotation(data).T @ qvel[bv : bv + 3]  # NOTE: world -> base axes
-        v[3:6] = qvel[bv + 3 : bv + 6]
-        v[6:] = qvel[self._joint_v]
+        q = data.qpos[self._q_from]  # NOTE: the quaternion (w, x, y, z) -> (x, y, z, w)
+        v = data.qvel[self.mj_dofs]
+        b = self._base_q
+        mujoco.mju_quat2Mat(self._R, data.qpos[b + 3 : b + 7])
+        v[0:3] = self._R.reshape(3, 3).T @ v[0:3]  # NOTE: world -> base axes
         return RobotState(q=q, v=v, time_s=float(data.time))
 
     def set_state(self, data: mujoco.MjData, q: NDArray[np.float64], v: NDArray[np.float64]) -> None:
@@ -109,7 +110,11 @@ class MujocoPinocchioBridge:
             raise ValueError(f"tau must have shape ({self.na},), got {tau.shape}")
         if not np.isfinite(tau).all():
             raise ValueError("tau has non-finite entries; nothing was written to ctrl")
-        data.ctrl[self._actuator] = np.clip(tau, -self.tau_limit, self.tau_limit)
+        ctrl = data.ctrl[self._ctrl]  # a view when the actuators are consecutive
+        np.minimum(tau, self.tau_limit, out=ctrl)
+        np.maximum(ctrl, self._tau_low, out=ctrl)
+        if not isinstance(self._ctrl, slice):
+            data.ctrl[self._ctrl] = ctrl
 
     def read_torques(self, data: mujoco.MjData) -> NDArray[np.float64]:
         """The joint torques (na,) currently in ``data.ctrl``."""

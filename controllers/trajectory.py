@@ -103,16 +103,27 @@ class QuinticSegment:
         rows[2, :4] = k[2:] * (k[2:] - 1.0) * flat[2:] / T**2
         object.__setattr__(self, "_rows", rows)
         object.__setattr__(self, "_shape", c.shape[1:])
+        object.__setattr__(self, "_end", None)  # the sample at the end (read-only), once asked for
 
     def sample(self, t: float) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
-        """``(p, v, a)`` at time ``t`` (s), clamped to the segment."""
+        """``(p, v, a)`` at time ``t`` (s), clamped to the segment. At and after the end the same (read-only)
+        arrays every time: a finished plan's reference is held for many ticks."""
         s = min(max(t / self.duration, 0.0), 1.0)
+        if s == 1.0 and self._end is not None:
+            return self._end
         s2 = s * s
         p, v, a = np.array([1.0, s, s2, s2 * s, s2 * s2, s2 * s2 * s]) @ self._rows  # (3, d)
         shape = self._shape
         if not shape:  # a scalar segment gives scalars
-            return p[0], v[0], a[0]
-        return p.reshape(shape), v.reshape(shape), a.reshape(shape)
+            out = p[0], v[0], a[0]
+        else:
+            out = p.reshape(shape), v.reshape(shape), a.reshape(shape)
+        if s == 1.0:
+            for x in out:
+                if isinstance(x, np.ndarray):
+                    x.flags.writeable = False
+            object.__setattr__(self, "_end", out)
+        return out
 
 
 class SO3Path:
@@ -131,11 +142,14 @@ class SO3Path:
         K = _hat(self.axis_angle)
         self._theta = float(np.linalg.norm(self.axis_angle))
         self._R0K, self._R0K2 = self.R0 @ K, self.R0 @ K @ K
+        self._end: tuple | None = None  # the sample at the end (read-only), once asked for
 
     def sample(self, t: float) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
         # the minimum-jerk law s(t) from 0 to 1 (QuinticSegment's, in scalars: this runs every control tick)
         T = self.duration
         x = min(max(t / T, 0.0), 1.0)
+        if x == 1.0 and self._end is not None:  # finished: the same (read-only) arrays every time
+            return self._end
         s = x * x * x * (10.0 + x * (-15.0 + 6.0 * x))
         sd = x * x * (30.0 + x * (-60.0 + 30.0 * x)) / T
         sdd = x * (60.0 + x * (-180.0 + 120.0 * x)) / (T * T)
@@ -145,7 +159,12 @@ class SO3Path:
         else:
             a = s * theta
             R = self.R0 + (math.sin(a) / theta) * self._R0K + ((1.0 - math.cos(a)) / theta**2) * self._R0K2
-        return R, sd * self._w, sdd * self._w
+        out = R, sd * self._w, sdd * self._w
+        if x == 1.0:
+            for arr in out:
+                arr.flags.writeable = False
+            self._end = out
+        return out
 
 
 class SE3Segment:

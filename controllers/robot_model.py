@@ -90,7 +90,8 @@ class G1WholeBodyModel:
         self._a0 = np.zeros(self.nv)
         # CRBA fills M's upper triangle: the lower one is copied from it, as flat indices into M's memory (either
         # order), one gather per update instead of a masked copy of the whole matrix
-        at = np.arange(self.nv * self.nv).reshape(self.nv, self.nv, order="F" if self.data.M.flags.f_contiguous else "C")
+        order = "F" if self.data.M.flags.f_contiguous else "C"
+        at = np.arange(self.nv * self.nv).reshape(self.nv, self.nv, order=order)
         lower = np.tri(self.nv, k=-1, dtype=bool)
         self._M_lower, self._M_upper = at[lower], at.T[lower]
         self._centroidal_revision = -1  # the revision Ag, dAg were computed at (centroidal_map)

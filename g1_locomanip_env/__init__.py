@@ -2,8 +2,8 @@
 
 Importing the package registers ``G1LocoManip-v0``. Modules, bottom up (none imports one above it; tested):
 ``config -> scene -> bridge -> sim -> measure / grasp / status / wbc_loop / video / viewer -> expert -> layers ->
-observation / rewards / pushes -> env -> scripted -> rl / rollout / policies / parallel / cli -> evaluation / demos
-/ training / sweep``; ``scenarios`` run the controllers and the expert on a :class:`G1Sim`, below the env
+observation / rewards / pushes -> env -> scripted -> rl / rollout / policies / parallel / cli / rllib -> evaluation
+/ demos / training / sweep``; ``scenarios`` run the controllers and the expert on a :class:`G1Sim`, below the env
 (``progress``: their progress bar).
 
 Off-screen rendering needs an OpenGL backend chosen before MuJoCo is imported: with no display, ``MUJOCO_GL``

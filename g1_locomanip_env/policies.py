@@ -44,12 +44,14 @@ __all__ = [
     "STRESS_POLICIES",
     "PolicySpec",
     "detect_algo",
+    "is_rllib_checkpoint",
     "load_model",
     "load_vecnormalize",
     "make_policy",
     "model_spec",
     "policy_spec",
     "resolve_policy",
+    "rllib_spec",
     "vecnormalize_for",
 ]
 
@@ -61,7 +63,7 @@ STRESS_POLICIES: dict[str, dict[str, float]] = {
     "noise": {"std": 0.3},
 }
 ALGOS = ("ppo", "sac")
-_KINDS = (*BUILTIN_POLICIES, *STRESS_POLICIES, "model")
+_KINDS = (*BUILTIN_POLICIES, *STRESS_POLICIES, "model", "rllib")
 #: the env's action size in each action mode and its observation size, which a model must match
 _ACTION_SIZE = {"residual": len(RESIDUAL_ACTIONS), "task": len(TASK_ACTIONS), "torque": NUM_ACTUATED + 1}
 _OBS_SIZE = sum(size for size, _ in OBS_LAYOUT.values())
@@ -70,8 +72,9 @@ _OBS_SIZE = sum(size for size, _ in OBS_LAYOUT.values())
 @dataclass(frozen=True, kw_only=True)
 class PolicySpec:
     """A policy by name (picklable: what a worker process is sent). ``kind`` is one of ``expert``, ``zero``,
-    ``random``, ``model``; a model has its zip ``path``, ``algo`` (``ppo`` / ``sac``) and the ``vecnormalize``
-    statistics file (or None: observations are not normalised)."""
+    ``random``, ``model``, ``rllib``; a model has its zip ``path``, ``algo`` (``ppo`` / ``sac``) and the
+    ``vecnormalize`` statistics file (or None: observations are not normalised); an ``rllib`` policy has the
+    ``path`` of an RLlib checkpoint (:mod:`g1_locomanip_env.rllib`)."""
 
     kind: str
     path: str | None = None
@@ -98,6 +101,10 @@ class PolicySpec:
             if self.path is None or self.algo not in ALGOS:
                 raise ValueError(f"a model PolicySpec needs a path and an algo in {list(ALGOS)}, got path "
                                  f"{self.path!r}, algo {self.algo!r}")
+        elif self.kind == "rllib":
+            if self.path is None or (self.algo, self.vecnormalize) != (None, None):
+                raise ValueError(f"an rllib PolicySpec needs a checkpoint path and takes no algo or vecnormalize, got "
+                                 f"path {self.path!r}, algo {self.algo!r}, vecnormalize {self.vecnormalize!r}")
         elif (self.path, self.algo, self.vecnormalize) != (None, None, None):
             raise ValueError(f"a {self.kind!r} PolicySpec takes no path, algo or vecnormalize")
 
@@ -206,10 +213,29 @@ class _Model:
         return np.asarray(action, dtype=np.float32)
 
 
+class _RllibModule:
+    """An RLlib checkpoint's policy module, deterministic (the Gaussian's mean, clipped to the action box)."""
+
+    def __init__(self, spec: PolicySpec) -> None:
+        from g1_locomanip_env.rllib import load_rl_module
+
+        self.module = load_rl_module(spec.path)
+
+    def reset(self, env: gym.Env, seed: int) -> None:
+        self._low, self._high = env.action_space.low, env.action_space.high
+
+    def act(self, obs: NDArray[np.float32], info: dict[str, Any]) -> NDArray[np.float32]:
+        from g1_locomanip_env.rllib import act_deterministic
+
+        return act_deterministic(self.module, obs, self._low, self._high)
+
+
 def make_policy(spec: PolicySpec) -> Policy:
     """The policy of ``spec`` (a model is loaded here: keep the policy to act in many episodes)."""
     if spec.kind == "model":
         return _Model(spec)
+    if spec.kind == "rllib":
+        return _RllibModule(spec)
     if spec.kind in STRESS_POLICIES:
         cls = {"bangbang": _BangBang, "ou": _OrnsteinUhlenbeck, "noise": _NoisyExpert}[spec.kind]
         return cls(**spec.param_values)
@@ -218,16 +244,21 @@ def make_policy(spec: PolicySpec) -> Policy:
 
 # ---------------------------------------------------------------------------------------------------- models
 def resolve_policy(text: str) -> str:
-    """``expert`` / ``zero`` / ``random``, or the path of the model zip ``text`` names: the zip itself, ``text``
-    + ``.zip``, or ``text/model.zip``. ``ValueError`` if it is none of them."""
+    """``expert`` / ``zero`` / ``random``, the path of the model zip ``text`` names (the zip itself, ``text`` +
+    ``.zip``, or ``text/model.zip``), or an RLlib checkpoint directory (``text`` or ``text/checkpoint``, as
+    scripts/train_rllib.py writes). ``ValueError`` if it is none of them."""
     if text in BUILTIN_POLICIES:
         return text
     path = Path(text)
+    for candidate in (path, path / "checkpoint"):
+        if is_rllib_checkpoint(candidate):
+            return str(candidate)
     for candidate in (path, path.with_name(path.name + ".zip"), path / "model.zip"):
         if candidate.is_file() and candidate.suffix == ".zip":
             return str(candidate)
     raise ValueError(
-        f"{text!r} is neither one of {', '.join(BUILTIN_POLICIES)} nor a model zip (or a directory holding model.zip)"
+        f"{text!r} is neither one of {', '.join(BUILTIN_POLICIES)} nor a model zip (or a directory holding model.zip) "
+        "nor an RLlib checkpoint"
     )
 
 
@@ -301,9 +332,38 @@ def model_spec(path: str, action_mode: str, algo: str = "auto") -> PolicySpec:
     return PolicySpec(kind="model", path=path, algo=algo, vecnormalize=str(vn) if vn else None)
 
 
+def rllib_spec(path: str, action_mode: str) -> PolicySpec:
+    """The :class:`PolicySpec` of the RLlib checkpoint ``path``, checked: RLlib is installed, the policy module
+    loads and acts in ``action_mode``'s action space from the env's observations. ``ValueError`` otherwise."""
+    if action_mode not in _ACTION_SIZE:
+        raise ValueError(f"action_mode must be one of {list(_ACTION_SIZE)}, got {action_mode!r}")
+    try:
+        from g1_locomanip_env.rllib import load_rl_module
+
+        module = load_rl_module(path)
+    except ImportError as exc:
+        raise ValueError(f"an RLlib checkpoint needs RLlib: pip install -e '.[rllib]' ({exc})") from exc
+    except Exception as exc:  # RLlib's own errors on a damaged or foreign checkpoint
+        raise ValueError(f"cannot load its policy module ({exc})") from exc
+    expected = _ACTION_SIZE[action_mode]
+    act, obs = getattr(module, "action_space", None), getattr(module, "observation_space", None)
+    if act is None or obs is None or act.shape != (expected,) or obs.shape != (_OBS_SIZE,):
+        raise ValueError(f"the policy acts in {getattr(act, 'shape', None)} from {getattr(obs, 'shape', None)}; "
+                         f"the env in {action_mode!r} mode needs ({expected},) from ({_OBS_SIZE},)")
+    return PolicySpec(kind="rllib", path=path)
+
+
+def is_rllib_checkpoint(path: str | Path) -> bool:
+    """An RLlib algorithm (or module) checkpoint directory, told by its files alone (RLlib is not imported)."""
+    path = Path(path)
+    return path.is_dir() and ((path / "rllib_checkpoint.json").is_file() or (path / "learner_group").is_dir())
+
+
 def policy_spec(name: str, action_mode: str = "residual", algo: str = "auto") -> PolicySpec:
     """The :class:`PolicySpec` of a name :func:`resolve_policy` accepts (a model is loaded and checked)."""
     name = resolve_policy(name)
     if name in BUILTIN_POLICIES:
         return PolicySpec(kind=name)
+    if is_rllib_checkpoint(Path(name)):
+        return rllib_spec(name, action_mode)
     return model_spec(name, action_mode, algo)

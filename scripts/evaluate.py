@@ -54,7 +54,15 @@ from g1_locomanip_env.evaluation import (  # noqa: E402
     summarize,
 )
 from g1_locomanip_env.parallel import echo  # noqa: E402
-from g1_locomanip_env.policies import ALGOS, BUILTIN_POLICIES, PolicySpec, model_spec, resolve_policy  # noqa: E402
+from g1_locomanip_env.policies import (  # noqa: E402
+    ALGOS,
+    BUILTIN_POLICIES,
+    PolicySpec,
+    is_rllib_checkpoint,
+    model_spec,
+    resolve_policy,
+    rllib_spec,
+)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -95,6 +103,10 @@ def main(argv: list[str] | None = None) -> int:
             specs[label] = PolicySpec(kind=label)
             continue
         try:
+            if is_rllib_checkpoint(label):
+                specs[label] = rllib_spec(label, args.action_mode)
+                print(f"{label}: RLlib PPO checkpoint (its policy module, deterministic)")
+                continue
             specs[label] = spec = model_spec(label, args.action_mode, args.algo)
         except ValueError as exc:
             parser.error(f"--policy {label}: {exc}")

@@ -156,7 +156,8 @@ def test_evaluate_script_json_and_table(tmp_path):
     assert proc.returncode == 0, proc.stderr
     result = json.loads(out.read_text())
     assert {"episodes", "seed", "seeds", "action_mode", "perturbation", "residual_scales", "layout", "max_steps",
-            "workers", "wall_time_s", "policies"} == set(result)
+            "workers", "backend", "wall_time_s", "policies"} == set(result)
+    assert result["backend"] == "local"
     assert result["seeds"] == [2] and result["max_steps"] == 5 and list(result["policies"]) == ["zero"]
     assert result["layout"] == "side"
     assert "success [95% CI]" in proc.stdout and "\nzero " in proc.stdout and "[  1/1] zero seed    2" in proc.stdout

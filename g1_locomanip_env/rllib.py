@@ -159,8 +159,12 @@ def build_algorithm(config: RllibConfig) -> Any:
     ppo = (
         PPOConfig()
         .environment(ENV_NAME, env_config=config.env_config())
+        # sample_timeout_s=None: wait for the env runners. An env runner steps ~50 env steps/s here (10 QPs per
+        # step), so a train batch can take minutes; RLlib's default 60 s discards a slower runner's samples, and
+        # a 20-minute run measured here stopped sampling after 3 iterations ("No samples returned").
         .env_runners(num_env_runners=config.num_env_runners, num_envs_per_env_runner=1,
-                     rollout_fragment_length=config.rollout_fragment_length, num_cpus_per_env_runner=1)
+                     rollout_fragment_length=config.rollout_fragment_length, num_cpus_per_env_runner=1,
+                     sample_timeout_s=None)
         .training(lr=config.lr, gamma=config.gamma, lambda_=config.lambda_,
                   train_batch_size_per_learner=config.train_batch_size, minibatch_size=config.minibatch_size,
                   num_epochs=config.num_epochs)

@@ -304,12 +304,9 @@ def _group_exits(pgid: int, timeout_s: float) -> bool:
 
 
 def test_ctrl_c_keeps_finished_episodes_and_a_rerun_completes(tmp_path):
-    """The script in a terminal's process group, two worker processes: Ctrl-C reaches all of them. Five short
-    episodes, so that the interrupt lands before the last is done even when this process is slow to see the
-    first one staged (on a loaded machine, three were all done before the Ctrl-C arrived)."""
+    """The script in a terminal's process group, two worker processes: Ctrl-C reaches all of them."""
     out = tmp_path / "interrupted"
-    n = 5
-    args = ["--episodes", str(n), "--workers", "2", "--seed", str(SEED), "--max-steps", "60", "--out", str(out)]
+    args = ["--episodes", "3", "--workers", "2", "--seed", str(SEED), "--max-steps", "60", "--out", str(out)]
     proc = subprocess.Popen([sys.executable, str(SCRIPT), *args], start_new_session=True,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
@@ -325,17 +322,17 @@ def test_ctrl_c_keeps_finished_episodes_and_a_rerun_completes(tmp_path):
     assert proc.returncode == 130, err
     assert "interrupted" in err and "Traceback" not in err
     assert _group_exits(proc.pid, timeout_s=10)  # the workers are gone too (the resource tracker a moment later)
-    assert f"of {n} episodes are staged in {out / 'episodes'}" in err
+    assert f"of 3 episodes are staged in {out / 'episodes'}" in err
     staged = sorted((out / "episodes").iterdir())
-    assert 1 <= len(staged) < n and all(p.suffix == ".npz" for p in staged)  # no *.tmp
+    assert 1 <= len(staged) <= 2 and all(p.suffix == ".npz" for p in staged)  # no *.tmp
     for path in staged:
         arrays, infos, _ = read_episode(path)
         assert arrays["actions"].shape == (60, 9) and infos["phase"].shape == (61,)
     assert not (out / DATASET_ID).exists()
 
-    summary = _collect(out, episodes=n, max_steps=60)
-    assert summary["resumed_episodes"] == len(staged) and summary["collected_episodes"] == n - len(staged)
-    assert _dataset(out).total_episodes == n and _seeds(_dataset(out)) == [SEED + i for i in range(n)]
+    summary = _collect(out, episodes=3, max_steps=60)
+    assert summary["resumed_episodes"] == len(staged) and summary["collected_episodes"] == 3 - len(staged)
+    assert _dataset(out).total_episodes == 3 and _seeds(_dataset(out)) == [SEED, SEED + 1, SEED + 2]
 
 
 @pytest.mark.parametrize("field, value", [

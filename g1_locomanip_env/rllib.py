@@ -14,8 +14,8 @@ updates the policy from what they sample.
   and a run is reproducible from its seed (to RLlib's own sampling order).
 * The policy starts as the expert: the mean head of the policy network is zero-initialised (a zero residual is
   the expert, bit for bit) and its free log-std starts at ``log(init_std)``, as in the SB3 recipe.
-* Success: the fraction of finished episodes with ``info["is_success"]``, logged by a callback on every env
-  runner (``env_runners/success``), next to RLlib's return and length.
+* Success: the fraction of the episodes finished in an iteration with ``info["is_success"]``, logged by a callback
+  on every env runner (``env_runners/success``; null when none finished), next to RLlib's return and length.
 * Checkpoints: ``OUT/checkpoint`` (``Algorithm.save_to_path``; also every ``checkpoint_every`` iterations), whose
   policy module ``evaluate.py`` loads (:func:`load_rl_module`; deterministic: the Gaussian's mean, clipped to the
   action box). Observations are not normalised (no connector filter): the module acts on the env's observations.
@@ -186,7 +186,9 @@ def _metric(result: dict[str, Any], *keys: str) -> float | None:
         if not isinstance(value, dict) or key not in value:
             return None
         value = value[key]
-    return float(value) if isinstance(value, (int, float, np.floating, np.integer)) else None
+    if not isinstance(value, (int, float, np.floating, np.integer)) or not math.isfinite(value):
+        return None  # absent, or NaN (no episode finished in that iteration): null in the JSON
+    return float(value)
 
 
 def train_rllib(config: RllibConfig, out: Path, *, progress: bool = True) -> dict[str, Any]:

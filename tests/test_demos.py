@@ -304,11 +304,14 @@ def _group_exits(pgid: int, timeout_s: float) -> bool:
 
 
 def test_ctrl_c_keeps_finished_episodes_and_a_rerun_completes(tmp_path):
-    """The script in a terminal's process group, two worker processes: Ctrl-C reaches all of them."""
+    """The script in a terminal's process group, two worker processes: Ctrl-C reaches all of them. The script
+    starts with SIGINT at its default, as from a terminal: a test run started in the background of a shell without
+    job control inherits SIGINT ignored, and Python then never raises KeyboardInterrupt (the run went on to its end)."""
     out = tmp_path / "interrupted"
     args = ["--episodes", "3", "--workers", "2", "--seed", str(SEED), "--max-steps", "60", "--out", str(out)]
     proc = subprocess.Popen([sys.executable, str(SCRIPT), *args], start_new_session=True,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     try:
         deadline = time.monotonic() + 120
         while not list((out / "episodes").glob("*.npz")) and proc.poll() is None and time.monotonic() < deadline:

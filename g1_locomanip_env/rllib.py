@@ -251,15 +251,6 @@ def module_path(checkpoint: str | Path) -> Path:
                      "default_policy in it) nor an RLModule checkpoint")
 
 
-def is_checkpoint(path: str | Path) -> bool:
-    """``path`` is an RLlib checkpoint directory (algorithm or module)."""
-    try:
-        module_path(path)
-    except ValueError:
-        return False
-    return True
-
-
 def load_rl_module(checkpoint: str | Path) -> Any:
     """The policy ``RLModule`` of an RLlib checkpoint (on the CPU, torch on one thread)."""
     import torch

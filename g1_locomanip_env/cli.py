@@ -32,7 +32,7 @@ from dataclasses import fields
 from pathlib import Path
 from typing import Any, TypeVar
 
-from g1_locomanip_env.config import Perturbation, PushSchedule
+from g1_locomanip_env.config import NOMINAL_TASK, TASKS, Perturbation, PushSchedule, task_perturbation
 from g1_locomanip_env.layers import ResidualScales
 from g1_locomanip_env.scenarios import push_direction_deg
 
@@ -41,6 +41,7 @@ __all__ = [
     "PERTURB_PRESETS",
     "PUSH_WHILE",
     "add_backend_args",
+    "add_env_arg",
     "add_perturbation_args",
     "add_push_schedule_args",
     "add_residual_args",
@@ -188,14 +189,25 @@ def dataset_id(flag: str = "--dataset-id", *, example: str = "g1/locomanip-exper
 
 
 # ---------------------------------------------------------------------------------------------------- perturbation
-#: ``--perturb`` presets: the perturbed tasks by name (field -> value of :class:`Perturbation`).
-PERTURB_PRESETS: dict[str, dict[str, float]] = {
-    "heavy": {"object_mass_kg": 1.2},  # the README's residual-RL task: the expert's lift times out in ~half
-    "push": {"push_n": 30.0},
-    "slippery": {"friction_scale": 0.5},
+_NO_PERTURBATION = Perturbation()
+
+
+def _changed(p: Perturbation) -> dict[str, Any]:
+    return {f.name: getattr(p, f.name) for f in fields(p) if getattr(p, f.name) != getattr(_NO_PERTURBATION, f.name)}
+
+
+#: ``--perturb`` presets: the perturbed registered tasks by name (the fields of their :class:`Perturbation` that
+#: differ from none; ``heavy`` is ``G1LocoManip-Heavy-v0``'s).
+PERTURB_PRESETS: dict[str, dict[str, Any]] = {
+    name: _changed(TASKS[f"G1LocoManip-{name.title()}-v0"]) for name in ("heavy", "push", "slippery")
 }
 
-_NO_PERTURBATION = Perturbation()
+
+def add_env_arg(parser: argparse.ArgumentParser) -> None:
+    """``--env ID``: a registered task (:data:`~g1_locomanip_env.config.TASKS`), default ``G1LocoManip-v0``; its
+    perturbation is the base that ``--perturb`` and the perturbation flags change (:func:`perturbation_from_args`)."""
+    parser.add_argument("--env", choices=list(TASKS), default=NOMINAL_TASK, metavar="ID",
+                        help=f"the registered task: one of {', '.join(TASKS)} (default {NOMINAL_TASK})")
 
 
 def _presets(text: str) -> list[str]:
@@ -229,9 +241,10 @@ def add_perturbation_args(parser: argparse.ArgumentParser) -> None:
 
 
 def perturbation_from_args(args: argparse.Namespace) -> Perturbation:
-    """The :class:`Perturbation` of the flags added by :func:`add_perturbation_args` (presets of ``--perturb``
-    first, then every flag not left at its default)."""
-    values: dict[str, Any] = {}
+    """The :class:`Perturbation` of the flags added by :func:`add_perturbation_args`: the ``--env`` task's (if the
+    parser has :func:`add_env_arg`), changed by the presets of ``--perturb``, then by every flag not left at its
+    default."""
+    values: dict[str, Any] = _changed(task_perturbation(getattr(args, "env", NOMINAL_TASK)))
     for name in getattr(args, "perturb", []):
         values.update(PERTURB_PRESETS[name])
     flags = {

@@ -6,13 +6,16 @@ World frame: x forward from the robot's start, y to its left, z up; the robot st
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
+from collections.abc import Mapping
+from dataclasses import dataclass, field, fields, replace
+from typing import Any
 
 import numpy as np
 
 from controllers.robot_description import ACTUATED_JOINTS, MOTOR_ARMATURE, STAND_POSE
 
 __all__ = [
+    "NOMINAL_TASK",
     "Perturbation",
     "PushSchedule",
     "RewardConfig",
@@ -23,10 +26,12 @@ __all__ = [
     "TableConfig",
     "LAYOUTS",
     "LAYOUT_CHOICES",
+    "TASKS",
     "TaskCriteria",
     "choose_layout",
     "episode_scene",
     "layout_scene",
+    "task_perturbation",
 ]
 
 #: Where the place table stands (:func:`layout_scene`): ``side`` beside the pick table (the nominal scene: both
@@ -201,6 +206,16 @@ class Perturbation:
         if self.push_direction_deg is not None and not math.isfinite(self.push_direction_deg):
             raise ValueError(f"Perturbation.push_direction_deg must be finite or None, got {self.push_direction_deg}")
 
+    @classmethod
+    def from_dict(cls, values: Mapping[str, Any]) -> Perturbation:
+        """A perturbation from a mapping of its fields (as :func:`dataclasses.asdict` writes it); unknown keys are
+        an error naming the allowed ones."""
+        names = [f.name for f in fields(cls)]
+        unknown = sorted(set(values) - set(names))
+        if unknown:
+            raise ValueError(f"perturbation: unknown field(s) {unknown}; allowed: {names}")
+        return cls(**values)
+
     @property
     def active(self) -> bool:
         return self.object_mass_kg is not None or self.push_n > 0 or self.friction_scale != 1.0
@@ -221,6 +236,31 @@ class Perturbation:
             table_friction=scene.table_friction * k,
             object_friction=scene.object_friction * k,
         )
+
+
+#: The registered tasks (``gym.make(id)``): id -> the :class:`Perturbation` it makes on every reset. The perturbed
+#: ones are what a residual policy has to beat the expert on; the expert's measured success on each is in the env's
+#: docstring (:mod:`g1_locomanip_env.env`, "Registered tasks").
+NOMINAL_TASK = "G1LocoManip-v0"
+TASKS: dict[str, Perturbation] = {
+    NOMINAL_TASK: Perturbation(),
+    # the object 2.4x heavier than the controllers' payload model believes
+    "G1LocoManip-Heavy-v0": Perturbation(object_mass_kg=1.2),
+    # 30 N x 0.2 s (6 N s) on the pelvis every 2 s while the object is held, each from a direction of its own
+    "G1LocoManip-Push-v0": Perturbation(push_n=30.0, push_s=0.2, push_every_s=2.0),
+    # floor, table and object friction halved
+    "G1LocoManip-Slippery-v0": Perturbation(friction_scale=0.5),
+    # all three
+    "G1LocoManip-Hard-v0": Perturbation(object_mass_kg=1.2, push_n=30.0, push_s=0.2, push_every_s=2.0,
+                                        friction_scale=0.5),
+}
+
+
+def task_perturbation(env_id: str) -> Perturbation:
+    """The perturbation of registered task ``env_id`` (:data:`TASKS`); a clear error for any other id."""
+    if env_id not in TASKS:
+        raise ValueError(f"unknown task {env_id!r}: the registered tasks are {', '.join(TASKS)}")
+    return TASKS[env_id]
 
 
 #: Where the backward layout's place table is: its edge facing the robot (+x) this far behind the start (m), the

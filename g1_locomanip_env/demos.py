@@ -56,6 +56,7 @@ import gymnasium as gym
 import numpy as np
 
 from g1_locomanip_env import ENV_ID
+from g1_locomanip_env.config import TASKS, task_perturbation
 from g1_locomanip_env.env import ACTION_MODES
 from g1_locomanip_env.parallel import BACKENDS, echo, run_parallel
 from g1_locomanip_env.policies import PolicySpec, make_policy
@@ -117,6 +118,7 @@ class CollectRequest:
     dataset_id: str = DEFAULT_DATASET_ID
     workers: int = 2
     backend: str = "auto"
+    env_id: str = ENV_ID
 
     def __post_init__(self) -> None:
         for name, low in (("episodes", 1), ("seed", 0), ("workers", 1)):
@@ -132,6 +134,8 @@ class CollectRequest:
         if self.backend != "auto" and self.backend not in BACKENDS:
             raise ValueError(f"CollectRequest.backend must be 'auto' or one of {sorted(BACKENDS)}, "
                              f"got {self.backend!r}")
+        if self.env_id not in TASKS:
+            raise ValueError(f"CollectRequest.env_id must be one of {list(TASKS)}, got {self.env_id!r}")
         object.__setattr__(self, "out", Path(self.out))
 
     @property
@@ -144,12 +148,14 @@ class CollectRequest:
 
 
 # ---------------------------------------------------------------------------------------------------- episodes
-def env_config(action_mode: str, nominal: bool, max_steps: int | None) -> dict[str, Any]:
-    """How the env is made: ``gym.make(env_id, max_episode_steps=..., **env_kwargs)`` (JSON, stored per episode)."""
+def env_config(action_mode: str, nominal: bool, max_steps: int | None, env_id: str = ENV_ID) -> dict[str, Any]:
+    """How the env is made: ``gym.make(env_id, max_episode_steps=..., **env_kwargs)`` (JSON, stored per episode;
+    a perturbed task's perturbation is its registered kwarg, so it is in the dataset's env spec)."""
+    task_perturbation(env_id)  # a clear error for an id that is not a task
     # qp_timing: qp_solve_ms / qp_solve_ms_max in the infos
     kwargs: dict[str, Any] = {"action_mode": action_mode, "randomize_scene": not nominal, "qp_timing": True}
-    max_episode_steps = max_steps if max_steps is not None else gym.spec(ENV_ID).max_episode_steps
-    return {"env_id": ENV_ID, "max_episode_steps": max_episode_steps, "env_kwargs": kwargs}
+    max_episode_steps = max_steps if max_steps is not None else gym.spec(env_id).max_episode_steps
+    return {"env_id": env_id, "max_episode_steps": max_episode_steps, "env_kwargs": kwargs}
 
 
 def _make_env(config: dict[str, Any]) -> gym.Env:
@@ -498,7 +504,7 @@ def collect(request: CollectRequest, *, progress: bool = True) -> dict[str, Any]
     t_start = time.perf_counter()
     out, staging, seeds = request.out, request.staging, request.seeds
     staging.mkdir(parents=True, exist_ok=True)
-    config = env_config(request.action_mode, request.nominal, request.max_steps)
+    config = env_config(request.action_mode, request.nominal, request.max_steps, request.env_id)
     code = code_version()  # at collection time: the dataset's code_permalink and each new episode's code_version
     with _locked(out):
         _clean_temporaries(out)

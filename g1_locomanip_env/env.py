@@ -125,6 +125,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Mapping
 from dataclasses import replace
 from typing import Any
 
@@ -184,7 +185,7 @@ class G1LocoManipEnv(gym.Env):
         layout: str = "side",
         randomize_scene: bool = False,
         randomization: SceneRandomization | None = None,
-        perturbation: Perturbation | None = None,
+        perturbation: Perturbation | Mapping[str, Any] | None = None,
         residual_scales: ResidualScales | None = None,
         task_ranges: TaskRanges | None = None,
         fsm_config: FsmConfig | None = None,
@@ -199,6 +200,8 @@ class G1LocoManipEnv(gym.Env):
             raise ValueError(f"action_mode must be one of {list(ACTION_MODES)}, got {action_mode!r}")
         if layout not in LAYOUT_CHOICES:
             raise ValueError(f"layout must be one of {list(LAYOUT_CHOICES)}, got {layout!r}")
+        if isinstance(perturbation, Mapping):  # as a registered task gives it: JSON, so that specs serialise
+            perturbation = Perturbation.from_dict(perturbation)
         for name, value, cls in (
             ("scene", scene, SceneConfig),
             ("sim", sim, SimConfig),
@@ -212,7 +215,8 @@ class G1LocoManipEnv(gym.Env):
             ("governor", governor, GovernorConfig),
         ):
             if value is not None and not isinstance(value, cls):
-                raise ValueError(f"{name} must be a {cls.__name__} or None, got {type(value).__name__}")
+                allowed = f"a {cls.__name__}, a dict of its fields" if cls is Perturbation else f"a {cls.__name__}"
+                raise ValueError(f"{name} must be {allowed} or None, got {type(value).__name__}")
         for name, value in (("width", width), ("height", height)):
             if not isinstance(value, int) or isinstance(value, bool) or not 16 <= value <= 4096:
                 raise ValueError(f"{name} must be an int in [16, 4096], got {value!r}")

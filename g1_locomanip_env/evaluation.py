@@ -24,21 +24,28 @@ import numpy as np
 
 from controllers.qp import FALLBACKS
 from g1_locomanip_env.cli import perturbation_dict
-from g1_locomanip_env.config import LAYOUT_CHOICES, Perturbation
+from g1_locomanip_env.config import LAYOUT_CHOICES, NOMINAL_TASK, TASKS, Perturbation
 from g1_locomanip_env.env import ACTION_MODES
 from g1_locomanip_env.layers import ResidualScales
 from g1_locomanip_env.parallel import run_parallel
 from g1_locomanip_env.policies import PolicySpec, make_policy
 from g1_locomanip_env.rl import make_env
 from g1_locomanip_env.rollout import EpisodeSummary, rollout
-from g1_locomanip_env.stats import wilson_interval
+from g1_locomanip_env.stats import two_proportion_test, wilson_interval
+
+#: the policy the others are compared with
+REFERENCE_POLICY = "expert"
 
 __all__ = [
+    "REFERENCE_POLICY",
     "EvalConfig",
+    "add_comparisons",
+    "compare",
     "episode_record",
     "evaluate",
     "format_episode",
     "format_table",
+    "markdown_table",
     "plot_success",
     "plot_title",
     "summarize",
@@ -47,17 +54,23 @@ __all__ = [
 
 @dataclass(frozen=True, kw_only=True)
 class EvalConfig:
-    """The env every policy is evaluated on: ``action_mode``, ``perturbation``, ``residual_scales`` (residual
-    mode), ``max_steps`` (truncate episodes after this many steps; None: the env's 3000-step limit) and the
-    scenes' ``layout`` (:data:`~g1_locomanip_env.config.LAYOUT_CHOICES`)."""
+    """The env every policy is evaluated on: the registered task ``env_id``, ``action_mode``, ``perturbation``
+    (None: the task's own), ``residual_scales`` (residual mode), ``max_steps`` (truncate episodes after this many
+    steps; None: the env's 3000-step limit) and the scenes' ``layout``
+    (:data:`~g1_locomanip_env.config.LAYOUT_CHOICES`)."""
 
+    env_id: str = NOMINAL_TASK
     action_mode: str = "residual"
-    perturbation: Perturbation = field(default_factory=Perturbation)
+    perturbation: Perturbation | None = None
     residual_scales: ResidualScales = field(default_factory=ResidualScales)
     max_steps: int | None = None
     layout: str = "side"
 
     def __post_init__(self) -> None:
+        if self.env_id not in TASKS:
+            raise ValueError(f"EvalConfig.env_id must be one of {list(TASKS)}, got {self.env_id!r}")
+        if self.perturbation is None:
+            object.__setattr__(self, "perturbation", TASKS[self.env_id])
         if self.action_mode not in ACTION_MODES:
             raise ValueError(f"EvalConfig.action_mode must be one of {list(ACTION_MODES)}, got {self.action_mode!r}")
         if not isinstance(self.perturbation, Perturbation):
@@ -71,8 +84,9 @@ class EvalConfig:
             raise ValueError(f"EvalConfig.layout must be one of {list(LAYOUT_CHOICES)}, got {self.layout!r}")
 
     def to_json(self) -> dict[str, Any]:
-        """The JSON fields of the evaluation output: perturbation, residual scales, layout."""
-        return {"perturbation": perturbation_dict(self.perturbation), "residual_scales": asdict(self.residual_scales),
+        """The JSON fields of the evaluation output: env id, perturbation, residual scales, layout."""
+        return {"env_id": self.env_id, "perturbation": perturbation_dict(self.perturbation),
+                "residual_scales": asdict(self.residual_scales),
                 "layout": self.layout}
 
 
@@ -116,7 +130,7 @@ def _env(config: EvalConfig):
         extra = {"residual_scales": config.residual_scales} if config.action_mode == "residual" else {}
         if config.layout != "side":
             extra["layout"] = config.layout
-        factory = make_env(config.action_mode, config.perturbation, seeds="consecutive",
+        factory = make_env(config.action_mode, config.perturbation, seeds="consecutive", env_id=config.env_id,
                            max_episode_steps=config.max_steps, monitor=False, **extra)
         _CACHE[key] = factory()
     return _CACHE[key]
@@ -211,15 +225,61 @@ def summarize(label: str, spec: PolicySpec, episodes: list[dict[str, Any]]) -> d
 def format_table(blocks: list[dict[str, Any]]) -> str:
     """The comparison table of :func:`summarize` blocks, one line per policy."""
     width = max(len("policy"), *(len(b["policy"]) for b in blocks))
-    header = (f"{'policy':<{width}}  {'success [95% CI]':<24} {'falls':>5} {'drops':>5} {'return':>9} {'length':>7} "
-              f"{'QP fail':>7}")
+    header = (f"{'policy':<{width}}  {'success [95% CI]':<24} {'vs expert (p)':<18} {'falls':>5} {'drops':>5} "
+              f"{'return':>9} {'length':>7} {'QP fail':>7}")
     lines = [header, "-" * len(header)]
     for b in blocks:
         lo, hi = b["success_ci95"]
         success = f"{b['successes']}/{b['episodes']} {100 * b['success_rate']:5.1f}% [{100 * lo:.0f}-{100 * hi:.0f}%]"
-        lines.append(f"{b['policy']:<{width}}  {success:<24} {b['falls']:>5} {b['drops']:>5} "
+        vs = b.get("vs_reference")
+        versus = "" if vs is None else f"{100 * vs['difference']:+.1f} pts ({vs['p_value']:.2g})"
+        lines.append(f"{b['policy']:<{width}}  {success:<24} {versus:<18} {b['falls']:>5} {b['drops']:>5} "
                      f"{b['mean_return']:>9.2f} {b['mean_episode_length']:>7.1f} {b['qp_failures']:>7}")
     return "\n".join(lines)
+
+
+def compare(block: dict[str, Any], reference: dict[str, Any]) -> dict[str, Any]:
+    """``block``'s success against ``reference``'s (two :func:`summarize` blocks on the same scenes): the
+    difference of the rates, the two-proportion z-test (z, two-sided p) and whether the 95% intervals overlap."""
+    z, p = two_proportion_test(block["successes"], block["episodes"], reference["successes"], reference["episodes"])
+    (lo, hi), (ref_lo, ref_hi) = block["success_ci95"], reference["success_ci95"]
+    return {"reference": reference["policy"], "difference": block["success_rate"] - reference["success_rate"],
+            "z": z, "p_value": p, "intervals_overlap": not (lo > ref_hi or ref_lo > hi)}
+
+
+def add_comparisons(blocks: list[dict[str, Any]], reference: str = REFERENCE_POLICY) -> None:
+    """Each block other than ``reference``'s gets ``vs_reference`` (:func:`compare`); nothing without it."""
+    ref = next((b for b in blocks if b["policy"] == reference), None)
+    for b in blocks:
+        if ref is not None and b is not ref:
+            b["vs_reference"] = compare(b, ref)
+
+
+def _policy_name(label: str) -> str:
+    path = Path(label)
+    return f"{path.parent.name}/{path.name}" if len(path.parts) > 1 else label
+
+
+def markdown_table(results: list[dict[str, Any]]) -> str:
+    """One markdown table of evaluation results (the JSONs ``scripts/evaluate.py --json`` writes, one per task
+    or run): a row per policy with its success and 95% Wilson interval, the difference to the expert of the same
+    run and the two-proportion test's p-value, falls, drops and QP failures."""
+    lines = ["| task | mode | scenes (seeds) | policy | success | 95% CI | vs expert | p | falls | drops "
+             "| QP failures |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for r in results:
+        blocks = list(r["policies"].values())
+        seeds = f"{r['episodes']} ({r['seed']}-{r['seed'] + r['episodes'] - 1})"
+        for b in blocks:
+            lo, hi = b["success_ci95"]
+            vs = b.get("vs_reference")
+            diff = "—" if vs is None else f"{100 * vs['difference']:+.1f} pts"
+            pval = "—" if vs is None else f"{vs['p_value']:.3g}"
+            lines.append(f"| {r.get('env_id', NOMINAL_TASK)} | {r['action_mode']} | {seeds} "
+                         f"| {_policy_name(b['policy'])} "
+                         f"| {b['successes']}/{b['episodes']} = {100 * b['success_rate']:.1f}% "
+                         f"| {100 * lo:.0f}-{100 * hi:.0f}% | {diff} | {pval} | {b['falls']} | {b['drops']} "
+                         f"| {b['qp_failures']} |")
+    return "\n".join(lines) + "\n"
 
 
 def format_episode(label: str, e: dict[str, Any], done: int, total: int) -> str:

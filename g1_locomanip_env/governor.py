@@ -66,7 +66,7 @@ class GovernorConfig:
     hand_reach_m: float = 0.40
     table_clearance_m: float = 0.02
     #: A held object may be pressed this far into a table top (to place it); the hand's box never.
-    place_press_m: float = 0.01
+    place_press_m: float = 0.03
     goal_shift_max_m: float = 0.10
     goal_shift_max_rad: float = 0.20
     #: The expert stands 0.16 m from the pick table's top edge (its toes under the top); 0.15 keeps that stance.

@@ -14,7 +14,10 @@
 * ``model``: a stable-baselines3 model saved by ``scripts/train_residual.py`` (``model.zip``, a checkpoint
   ``*_N_steps.zip``, or the run directory holding ``model.zip``), PPO or SAC (:func:`detect_algo` reads it from
   the zip), acting deterministically on observations normalised by the ``VecNormalize`` statistics saved next to
-  it (:func:`vecnormalize_for`), as in training.
+  it (:func:`vecnormalize_for`), as in training;
+* ``rllib``: an RLlib checkpoint (:mod:`g1_locomanip_env.rllib`);
+* ``bc``: a behaviour-cloned task-mode policy, ``bc_policy.pt`` written by ``scripts/train_bc.py`` (or the
+  directory holding it; :mod:`g1_locomanip_env.bc`).
 
 torch and stable-baselines3 are imported only when a model is loaded.
 """
@@ -43,7 +46,9 @@ __all__ = [
     "BUILTIN_POLICIES",
     "STRESS_POLICIES",
     "PolicySpec",
+    "bc_spec",
     "detect_algo",
+    "is_bc_policy",
     "is_rllib_checkpoint",
     "load_model",
     "load_vecnormalize",
@@ -63,7 +68,7 @@ STRESS_POLICIES: dict[str, dict[str, float]] = {
     "noise": {"std": 0.3},
 }
 ALGOS = ("ppo", "sac")
-_KINDS = (*BUILTIN_POLICIES, *STRESS_POLICIES, "model", "rllib")
+_KINDS = (*BUILTIN_POLICIES, *STRESS_POLICIES, "model", "rllib", "bc")
 #: the env's action size in each action mode and its observation size, which a model must match
 _ACTION_SIZE = {"residual": len(RESIDUAL_ACTIONS), "task": len(TASK_ACTIONS), "torque": NUM_ACTUATED + 1}
 _OBS_SIZE = sum(size for size, _ in OBS_LAYOUT.values())
@@ -101,9 +106,9 @@ class PolicySpec:
             if self.path is None or self.algo not in ALGOS:
                 raise ValueError(f"a model PolicySpec needs a path and an algo in {list(ALGOS)}, got path "
                                  f"{self.path!r}, algo {self.algo!r}")
-        elif self.kind == "rllib":
+        elif self.kind in ("rllib", "bc"):
             if self.path is None or (self.algo, self.vecnormalize) != (None, None):
-                raise ValueError(f"an rllib PolicySpec needs a checkpoint path and takes no algo or vecnormalize, got "
+                raise ValueError(f"an {self.kind} PolicySpec needs a path and takes no algo or vecnormalize, got "
                                  f"path {self.path!r}, algo {self.algo!r}, vecnormalize {self.vecnormalize!r}")
         elif (self.path, self.algo, self.vecnormalize) != (None, None, None):
             raise ValueError(f"a {self.kind!r} PolicySpec takes no path, algo or vecnormalize")
@@ -230,10 +235,27 @@ class _RllibModule:
         return act_deterministic(self.module, obs, self._low, self._high)
 
 
+class _BehaviourCloned:
+    """A BC policy file (task mode), deterministic."""
+
+    def __init__(self, spec: PolicySpec) -> None:
+        from g1_locomanip_env.bc import BCPolicy
+
+        self.policy = BCPolicy.load(spec.path)
+
+    def reset(self, env: gym.Env, seed: int) -> None:
+        pass
+
+    def act(self, obs: NDArray[np.float32], info: dict[str, Any]) -> NDArray[np.float32]:
+        return self.policy.act_batch(obs[None])[0]
+
+
 def make_policy(spec: PolicySpec) -> Policy:
     """The policy of ``spec`` (a model is loaded here: keep the policy to act in many episodes)."""
     if spec.kind == "model":
         return _Model(spec)
+    if spec.kind == "bc":
+        return _BehaviourCloned(spec)
     if spec.kind == "rllib":
         return _RllibModule(spec)
     if spec.kind in STRESS_POLICIES:
@@ -245,11 +267,15 @@ def make_policy(spec: PolicySpec) -> Policy:
 # ---------------------------------------------------------------------------------------------------- models
 def resolve_policy(text: str) -> str:
     """``expert`` / ``zero`` / ``random``, the path of the model zip ``text`` names (the zip itself, ``text`` +
-    ``.zip``, or ``text/model.zip``), or an RLlib checkpoint directory (``text`` or ``text/checkpoint``, as
-    scripts/train_rllib.py writes). ``ValueError`` if it is none of them."""
+    ``.zip``, or ``text/model.zip``), an RLlib checkpoint directory (``text`` or ``text/checkpoint``, as
+    scripts/train_rllib.py writes), or a BC policy file (``*.pt``, or ``text/bc_policy.pt``). ``ValueError`` if it
+    is none of them."""
     if text in BUILTIN_POLICIES:
         return text
     path = Path(text)
+    for candidate in (path, path / "bc_policy.pt"):
+        if candidate.is_file() and candidate.suffix == ".pt":
+            return str(candidate)
     for candidate in (path, path / "checkpoint"):
         if is_rllib_checkpoint(candidate):
             return str(candidate)
@@ -258,7 +284,7 @@ def resolve_policy(text: str) -> str:
             return str(candidate)
     raise ValueError(
         f"{text!r} is neither one of {', '.join(BUILTIN_POLICIES)} nor a model zip (or a directory holding model.zip) "
-        "nor an RLlib checkpoint"
+        "nor an RLlib checkpoint nor a BC policy (bc_policy.pt)"
     )
 
 
@@ -353,6 +379,23 @@ def rllib_spec(path: str, action_mode: str) -> PolicySpec:
     return PolicySpec(kind="rllib", path=path)
 
 
+def bc_spec(path: str, action_mode: str) -> PolicySpec:
+    """The :class:`PolicySpec` of the BC policy file ``path``, checked: it loads, and ``action_mode`` is the task
+    mode it acts in. ``ValueError`` otherwise."""
+    from g1_locomanip_env.bc import BCPolicy
+
+    policy = BCPolicy.load(path)
+    if action_mode != policy.meta["action_mode"]:
+        raise ValueError(f"a BC policy acts in {policy.meta['action_mode']!r} mode; pass --action-mode "
+                         f"{policy.meta['action_mode']} (got {action_mode!r})")
+    return PolicySpec(kind="bc", path=str(path))
+
+
+def is_bc_policy(path: str | Path) -> bool:
+    """A BC policy file, told by its suffix (``*.pt``)."""
+    return Path(path).is_file() and Path(path).suffix == ".pt"
+
+
 def is_rllib_checkpoint(path: str | Path) -> bool:
     """An RLlib algorithm (or module) checkpoint directory, told by its files alone (RLlib is not imported)."""
     path = Path(path)
@@ -366,4 +409,6 @@ def policy_spec(name: str, action_mode: str = "residual", algo: str = "auto") ->
         return PolicySpec(kind=name)
     if is_rllib_checkpoint(Path(name)):
         return rllib_spec(name, action_mode)
+    if is_bc_policy(name):
+        return bc_spec(name, action_mode)
     return model_spec(name, action_mode, algo)

@@ -34,7 +34,7 @@ from g1_locomanip_env.cli import (  # noqa: F401
     perturbation_from_args,
     residual_scales_from_args,
 )
-from g1_locomanip_env.config import Perturbation
+from g1_locomanip_env.config import NOMINAL_TASK, Perturbation, task_perturbation
 
 __all__ = [
     "TRAIN_SEED_LOW",
@@ -92,7 +92,7 @@ class SuccessInfo(gym.Wrapper):
 
 @dataclass(frozen=True)
 class EnvFactory:
-    """Builds one wrapped ``G1LocoManip-v0`` (see :func:`make_env`); picklable."""
+    """Builds one wrapped registered task (see :func:`make_env`); picklable."""
 
     action_mode: str = "residual"
     perturbation: Perturbation | None = None
@@ -102,6 +102,7 @@ class EnvFactory:
     max_episode_steps: int | None = None
     monitor: bool = True
     kwargs: dict[str, Any] = field(default_factory=dict)
+    env_id: str = NOMINAL_TASK
 
     def __call__(self) -> gym.Env:
         import g1_locomanip_env  # noqa: F401  (registers the env in this process)
@@ -111,8 +112,9 @@ class EnvFactory:
         make_kwargs = dict(self.kwargs)
         if self.max_episode_steps is not None:
             make_kwargs["max_episode_steps"] = int(self.max_episode_steps)
-        env = gym.make("G1LocoManip-v0", action_mode=self.action_mode, randomize_scene=self.randomize_scene,
-                       perturbation=self.perturbation, **make_kwargs)
+        if self.perturbation is not None:  # else the task's own
+            make_kwargs["perturbation"] = self.perturbation
+        env = gym.make(self.env_id, action_mode=self.action_mode, randomize_scene=self.randomize_scene, **make_kwargs)
         env = SuccessInfo(SceneSeeds(env, mode=self.seeds, seed=self.seed))
         if self.monitor:
             from stable_baselines3.common.monitor import Monitor
@@ -130,19 +132,22 @@ def make_env(
     seeds: str = "consecutive",
     max_episode_steps: int | None = None,
     monitor: bool = True,
+    env_id: str = NOMINAL_TASK,
     **kwargs: Any,
 ) -> EnvFactory:
-    """A picklable factory of ``G1LocoManip-v0`` in ``action_mode`` under ``perturbation``.
+    """A picklable factory of the registered task ``env_id`` (:data:`~g1_locomanip_env.config.TASKS`) in
+    ``action_mode`` under ``perturbation`` (None: the task's own).
 
     ``seed``: the first scene seed when the first ``reset`` has none; ``seeds``: ``"consecutive"`` or ``"random"``
     (:class:`SceneSeeds`); ``max_episode_steps`` replaces the 3000-step ``TimeLimit``; ``monitor`` wraps the env in
     stable-baselines3's ``Monitor``; other keyword arguments go to the env's constructor."""
     if seeds not in SEED_MODES:
         raise ValueError(f"seeds must be one of {list(SEED_MODES)}, got {seeds!r}")
+    task_perturbation(env_id)  # a clear error for an id that is not a task
     if perturbation is not None and not isinstance(perturbation, Perturbation):
         raise ValueError(f"perturbation must be a Perturbation or None, got {type(perturbation).__name__}")
     if max_episode_steps is not None and int(max_episode_steps) < 1:
         raise ValueError(f"max_episode_steps must be >= 1 or None, got {max_episode_steps!r}")
     return EnvFactory(action_mode=action_mode, perturbation=perturbation, seed=seed,
                       randomize_scene=randomize_scene, seeds=seeds, max_episode_steps=max_episode_steps,
-                      monitor=monitor, kwargs=dict(kwargs))
+                      monitor=monitor, kwargs=dict(kwargs), env_id=env_id)

@@ -1,10 +1,11 @@
-"""Small statistics used by the sweep, evaluation and benchmark scripts."""
+"""Small statistics used by the sweep, evaluation and benchmark scripts: the Wilson interval of a success rate and
+the two-proportion z-test between two of them."""
 
 from __future__ import annotations
 
 import math
 
-__all__ = ["wilson_interval"]
+__all__ = ["two_proportion_test", "wilson_interval"]
 
 
 def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
@@ -15,3 +16,18 @@ def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, flo
     centre = (p + z * z / (2 * n)) / (1 + z * z / n)
     half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
     return (max(0.0, centre - half), min(1.0, centre + half))
+
+
+def two_proportion_test(k1: int, n1: int, k2: int, n2: int) -> tuple[float, float]:
+    """The pooled two-proportion z-test of H0: p1 = p2, from ``k1`` successes in ``n1`` trials and ``k2`` in
+    ``n2``: ``(z, p)`` with z = (p1 - p2) / sqrt(p (1 - p) (1/n1 + 1/n2)), p the pooled rate, and the two-sided
+    p-value 2 (1 - Phi(|z|)) = erfc(|z| / sqrt 2). Equal rates of 0 or 1 give (0, 1)."""
+    for name, k, n in (("first", k1, n1), ("second", k2, n2)):
+        if n < 1 or not 0 <= k <= n:
+            raise ValueError(f"two_proportion_test: the {name} sample needs n >= 1 and 0 <= k <= n, got k={k}, n={n}")
+    pooled = (k1 + k2) / (n1 + n2)
+    var = pooled * (1 - pooled) * (1 / n1 + 1 / n2)
+    if var == 0:  # both all successes or all failures: the rates are equal
+        return (0.0, 1.0)
+    z = (k1 / n1 - k2 / n2) / math.sqrt(var)
+    return (z, math.erfc(abs(z) / math.sqrt(2)))

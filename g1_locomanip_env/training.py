@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 
 from g1_locomanip_env.cli import perturbation_dict, write_json
-from g1_locomanip_env.config import Perturbation
+from g1_locomanip_env.config import NOMINAL_TASK, TASKS, Perturbation
 from g1_locomanip_env.layers import ResidualScales
 from g1_locomanip_env.rl import make_env
 from g1_locomanip_env.stats import wilson_interval
@@ -38,6 +38,7 @@ __all__ = [
     "TrainConfig",
     "final_eval",
     "init_action_head",
+    "plot_curve",
     "train",
 ]
 
@@ -45,7 +46,7 @@ ALGOS = ("ppo", "sac")
 ACTION_HEADS = ("zero", "ortho")
 #: per algorithm, where they differ: what a field left at None means
 DEFAULTS: dict[str, dict[str, Any]] = {
-    "ppo": {"batch_size": 256, "learning_rate": 3e-5, "ent_coef": "0.0"},
+    "ppo": {"batch_size": 256, "learning_rate": 1e-4, "ent_coef": "0.0"},
     "sac": {"batch_size": 256, "learning_rate": 3e-4, "ent_coef": "auto_0.01"},
 }
 
@@ -79,26 +80,31 @@ class TrainConfig:
     out: Path | None = None
     start_method: str = "fork" if "fork" in START_METHODS else START_METHODS[0]
     # hyperparameters
-    n_steps: int = 2048
+    n_steps: int = 1024
     batch_size: int | None = None
     n_epochs: int = 10
     learning_rate: float | None = None
     gamma: float = 0.99
     log_std_init: float = -4.0
+    #: the hand residual's own initial log-std (None: ``log_std_init``): exploration where the perturbations are met
+    hand_log_std_init: float | None = -2.5
     action_head: str = "zero"
-    target_kl: float = 0.02
+    target_kl: float = 0.05
     ent_coef: float | str | None = None
     net_arch: tuple[int, ...] = (64, 64)
     buffer_size: int = 200_000
+    #: the actor is frozen for this many environment steps while the critic learns the expert's values
+    critic_warmup_steps: int = 16_384
     # evaluation and checkpoints
-    eval_freq: int = 20_000
+    eval_freq: int = 50_000
     eval_episodes: int = 2
     eval_seed: int = 0
     eval_max_steps: int | None = None
     checkpoint_freq: int = 50_000
     verbose: int = 1
-    # the task
-    perturbation: Perturbation = field(default_factory=Perturbation)
+    # the task (perturbation None: the registered task's own)
+    env_id: str = NOMINAL_TASK
+    perturbation: Perturbation | None = None
     residual_scales: ResidualScales = field(default_factory=ResidualScales)
 
     def __post_init__(self) -> None:
@@ -109,8 +115,8 @@ class TrainConfig:
         if self.start_method not in START_METHODS:
             raise _bad("start_method", f"one of {list(START_METHODS)}", self.start_method)
         for name, low in (("total_timesteps", 1), ("n_envs", 1), ("n_steps", 1), ("n_epochs", 1),
-                          ("buffer_size", 1), ("eval_freq", 0), ("eval_episodes", 0), ("eval_seed", 0),
-                          ("checkpoint_freq", 0), ("seed", 0)):
+                          ("buffer_size", 1), ("critic_warmup_steps", 0), ("eval_freq", 0), ("eval_episodes", 0),
+                          ("eval_seed", 0), ("checkpoint_freq", 0), ("seed", 0)):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < low:
                 raise _bad(name, f"an integer >= {low}", value)
@@ -130,6 +136,12 @@ class TrainConfig:
             raise _bad("target_kl", "a finite number >= 0", self.target_kl)
         if not math.isfinite(self.log_std_init):
             raise _bad("log_std_init", "a finite number", self.log_std_init)
+        if self.hand_log_std_init is not None and not math.isfinite(self.hand_log_std_init):
+            raise _bad("hand_log_std_init", "a finite number or None", self.hand_log_std_init)
+        if self.env_id not in TASKS:
+            raise _bad("env", f"one of {list(TASKS)}", self.env_id)
+        if self.perturbation is None:
+            object.__setattr__(self, "perturbation", TASKS[self.env_id])
         if not isinstance(self.perturbation, Perturbation):
             raise _bad("perturbation", "a Perturbation", self.perturbation)
         if not isinstance(self.residual_scales, ResidualScales):
@@ -210,22 +222,112 @@ def _callbacks():
                                      "wall_time_s": time.perf_counter() - t0})
             return result
 
-    return WallClockLimit, SeededEvalCallback
+    class CriticWarmup(BaseCallback):
+        """The actor's parameters (policy network, action mean, log-std) take no gradient until ``steps``
+        environment steps have passed: the critic first learns the values of the policy as it starts (the
+        expert), so that the first policy updates follow advantages of a trained critic, not of a random one."""
+
+        def __init__(self, steps: int, algo: str) -> None:
+            super().__init__()
+            self.steps, self.algo, self.frozen, self.released_at = steps, algo, False, None
+
+        def _actor_parameters(self) -> list[Any]:
+            if self.algo == "ppo":
+                p = self.model.policy
+                return [*p.mlp_extractor.policy_net.parameters(), *p.action_net.parameters(), p.log_std]
+            return list(self.model.actor.parameters())
+
+        def _set(self, frozen: bool) -> None:
+            for param in self._actor_parameters():
+                param.requires_grad_(not frozen)
+            self.frozen = frozen
+
+        def _on_training_start(self) -> None:
+            if self.steps > 0:
+                self._set(True)
+
+        def _on_step(self) -> bool:
+            if self.frozen and self.num_timesteps >= self.steps:
+                self._set(False)
+                self.released_at = int(self.num_timesteps)
+            return True
+
+    class EpisodeCurve(BaseCallback):
+        """Every finished training episode: environment steps and wall time when it ended, return, length, success
+        (stable-baselines3's ``Monitor`` info)."""
+
+        def __init__(self, t0: float) -> None:
+            super().__init__()
+            self.t0, self.rows = t0, []
+
+        def _on_step(self) -> bool:
+            for info in self.locals.get("infos", []):
+                ep = info.get("episode")
+                if ep is not None:
+                    self.rows.append({"timesteps": int(self.num_timesteps),
+                                      "wall_time_s": time.perf_counter() - self.t0,
+                                      "return": float(ep["r"]), "length": int(ep["l"]),
+                                      "success": bool(info.get("is_success", False))})
+            return True
+
+    return WallClockLimit, SeededEvalCallback, CriticWarmup, EpisodeCurve
 
 
-def init_action_head(model: Any, algo: str, log_std_init: float, head: str) -> None:
+def plot_curve(curve: list[dict[str, Any]], evaluations: list[dict[str, Any]], path: Path, title: str,
+               window: int = 20) -> None:
+    """Training curves (PNG): success (rolling over ``window`` episodes; the evaluations as points) and return
+    against environment steps, and success against wall time."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 3, figsize=(13, 3.4))
+    if curve:
+        steps = np.array([r["timesteps"] for r in curve])
+        wall = np.array([r["wall_time_s"] for r in curve]) / 60.0
+        ok = np.array([r["success"] for r in curve], float)
+        ret = np.array([r["return"] for r in curve])
+        k = np.ones(min(window, len(ok))) / min(window, len(ok))
+        roll = np.convolve(ok, k, mode="valid")
+        axes[0].plot(steps[len(steps) - len(roll):], 100 * roll, label=f"training, last {len(k)} episodes")
+        axes[1].plot(steps, ret, ".", alpha=0.4)
+        axes[1].plot(steps[len(steps) - len(roll):], np.convolve(ret, k, mode="valid"))
+        axes[2].plot(wall[len(wall) - len(roll):], 100 * roll)
+    if evaluations:
+        axes[0].plot([e["timesteps"] for e in evaluations], [100 * e["success_rate"] for e in evaluations], "o",
+                     label="evaluation (deterministic)")
+    axes[0].set(xlabel="environment steps", ylabel="success, %", ylim=(0, 100))
+    if curve or evaluations:
+        axes[0].legend(fontsize=7)
+    axes[1].set(xlabel="environment steps", ylabel="episode return")
+    axes[2].set(xlabel="wall time, min", ylabel="success, %", ylim=(0, 100))
+    fig.suptitle(title, fontsize=9)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def init_action_head(model: Any, algo: str, log_std_init: float, head: str,
+                     hand_log_std_init: float | None = None) -> None:
     """The initial residual near zero (``scripts/train_residual.py``'s docstring): ``head`` ``"zero"`` zeroes the
     action mean layer (the initial deterministic policy is the expert exactly), ``"ortho"`` keeps (PPO) or sets
-    (SAC) stable-baselines3's orthogonal init with gain 0.01; SAC's log-std layer starts at ``log_std_init``."""
+    (SAC) stable-baselines3's orthogonal init with gain 0.01; the log-std starts at ``log_std_init``, on the three
+    hand channels at ``hand_log_std_init`` (None: the same)."""
     import torch
 
     zero = head == "zero"
+    hand = slice(0, 3)  # RESIDUAL_ACTIONS: hand_dx, hand_dy, hand_dz first
     with torch.no_grad():
         if algo == "ppo":
             action_net = model.policy.action_net
             if zero:
                 action_net.weight.zero_()
                 action_net.bias.zero_()
+            model.policy.log_std.fill_(log_std_init)
+            if hand_log_std_init is not None:
+                model.policy.log_std[hand] = hand_log_std_init
         else:
             actor = model.actor
             if zero:
@@ -235,6 +337,8 @@ def init_action_head(model: Any, algo: str, log_std_init: float, head: str) -> N
             actor.mu.bias.zero_()
             actor.log_std.weight.zero_()
             actor.log_std.bias.fill_(log_std_init)
+            if hand_log_std_init is not None:
+                actor.log_std.bias[hand] = hand_log_std_init
 
 
 def final_eval(model: Any, eval_env: Any, n: int, seed: int) -> dict[str, Any]:
@@ -278,9 +382,10 @@ def train(config: TrainConfig, *, started_at: float | None = None) -> dict[str, 
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecNormalize
 
     torch.set_num_threads(1)
-    WallClockLimit, SeededEvalCallback = _callbacks()
+    WallClockLimit, SeededEvalCallback, CriticWarmup, EpisodeCurve = _callbacks()
     perturbation, scales = c.perturbation, c.residual_scales
-    factory = make_env("residual", perturbation, seed=c.seed, seeds="random", residual_scales=scales)
+    factory = make_env("residual", perturbation, seed=c.seed, seeds="random", residual_scales=scales,
+                       env_id=c.env_id)
     if c.n_envs > 1:
         venv = SubprocVecEnv([factory] * c.n_envs, start_method=c.start_method)
     else:
@@ -289,7 +394,7 @@ def train(config: TrainConfig, *, started_at: float | None = None) -> dict[str, 
     eval_env = None
     if c.eval_episodes > 0:
         eval_factory = make_env("residual", perturbation, seed=c.eval_seed, seeds="consecutive",
-                                max_episode_steps=c.eval_max_steps, residual_scales=scales)
+                                max_episode_steps=c.eval_max_steps, residual_scales=scales, env_id=c.env_id)
         eval_env = VecNormalize(DummyVecEnv([eval_factory]), training=False, norm_obs=True, norm_reward=False,
                                 clip_obs=10.0, gamma=c.gamma)
 
@@ -309,9 +414,10 @@ def train(config: TrainConfig, *, started_at: float | None = None) -> dict[str, 
                      gamma=c.gamma, tau=0.005, train_freq=1, gradient_steps=1, learning_starts=0,
                      ent_coef=c.ent_coef, target_entropy=target_entropy, policy_kwargs=dict(net_arch=net))
         model = SAC("MlpPolicy", venv, seed=c.seed, device="cpu", verbose=c.verbose, **hyper)
-    init_action_head(model, c.algo, c.log_std_init, c.action_head)
+    init_action_head(model, c.algo, c.log_std_init, c.action_head, c.hand_log_std_init)
 
-    callbacks = []
+    warmup, curve = CriticWarmup(c.critic_warmup_steps, c.algo), EpisodeCurve(t_start)
+    callbacks = [warmup, curve]
     if c.checkpoint_freq > 0:
         callbacks.append(CheckpointCallback(save_freq=max(c.checkpoint_freq // c.n_envs, 1),
                                             save_path=str(out / "checkpoints"), name_prefix="rl_model",
@@ -327,7 +433,7 @@ def train(config: TrainConfig, *, started_at: float | None = None) -> dict[str, 
         clock = WallClockLimit(60.0 * c.time_limit_minutes, t_start)
         callbacks.append(clock)
 
-    print(f"training {c.algo.upper()} on residual mode: {c.n_envs} envs, up to {c.total_timesteps} steps"
+    print(f"training {c.algo.upper()} on {c.env_id}, residual mode: {c.n_envs} envs, up to {c.total_timesteps} steps"
           f"{f' or {c.time_limit_minutes:g} min' if clock else ''}, perturbation "
           f"{perturbation_dict(perturbation) if perturbation.active else 'none'}, out {out}", flush=True)
     stopped_by = "total_timesteps"
@@ -351,6 +457,7 @@ def train(config: TrainConfig, *, started_at: float | None = None) -> dict[str, 
               f"return {final['mean_return']:.2f}, length {final['mean_episode_length']:.0f}", flush=True)
     summary = {
         "algo": c.algo,
+        "env_id": c.env_id,
         "action_mode": "residual",
         "seed": c.seed,
         "n_envs": c.n_envs,
@@ -362,16 +469,24 @@ def train(config: TrainConfig, *, started_at: float | None = None) -> dict[str, 
         "wall_time_s": time.perf_counter() - t_start,
         "steps_per_s": model.num_timesteps / train_wall if train_wall > 0 else math.nan,
         "hyperparameters": {k: v for k, v in hyper.items() if k != "policy_kwargs"}
-        | {"net_arch": net, "log_std_init": c.log_std_init, "action_head": c.action_head},
+        | {"net_arch": net, "log_std_init": c.log_std_init, "hand_log_std_init": c.hand_log_std_init,
+           "action_head": c.action_head,
+           "critic_warmup_steps": c.critic_warmup_steps},
+        "actor_released_at": warmup.released_at,
         "perturbation": perturbation_dict(perturbation),
         "residual_scales": dataclasses.asdict(scales),
         "eval_seed": c.eval_seed,
         "evaluations": eval_cb.history if eval_cb is not None else [],
+        "curve": curve.rows,
         "final_eval": final,
         "model": str(out / "model.zip"),
         "vecnormalize": str(out / "vecnormalize.pkl"),
     }
     write_json(out / "summary.json", summary)
+    write_json(out / "curve.json", {"episodes": curve.rows, "evaluations": summary["evaluations"]})
+    plot_curve(curve.rows, summary["evaluations"], out / "curve.png",
+               f"{c.algo.upper()} on {c.env_id}, residual mode, seed {c.seed}: {model.num_timesteps} steps in "
+               f"{train_wall / 60:.1f} min")
     venv.close()
     if eval_env is not None:
         eval_env.close()

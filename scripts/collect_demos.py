@@ -70,6 +70,7 @@ from pathlib import Path  # noqa: E402
 from g1_locomanip_env import ACTION_MODES  # noqa: E402
 from g1_locomanip_env.cli import (  # noqa: E402
     add_backend_args,
+    add_env_arg,
     backend_from_args,
     dataset_id,
     non_negative_int,
@@ -103,6 +104,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--max-steps", type=positive_int("--max-steps"), default=None,
                         help="cut episodes after this many steps (truncated; default: the env's 3000-step limit)")
     parser.add_argument("--json", type=Path, default=None, help="write the summary here")
+    add_env_arg(parser)
     add_backend_args(parser)
     args = parser.parse_args(argv)
     if args.out.exists() and not args.out.is_dir():
@@ -113,7 +115,7 @@ def main(argv: list[str] | None = None) -> int:
 
     request = CollectRequest(out=args.out, episodes=args.episodes, seed=args.seed, action_mode=args.action_mode,
                              nominal=args.nominal, max_steps=args.max_steps, dataset_id=args.dataset_id,
-                             workers=args.workers, backend=backend)
+                             workers=args.workers, backend=backend, env_id=args.env)
     try:
         summary = collect(request)
     except KeyboardInterrupt:

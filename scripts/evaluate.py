@@ -33,6 +33,7 @@ from pathlib import Path  # noqa: E402
 from g1_locomanip_env import ACTION_MODES  # noqa: E402
 from g1_locomanip_env.cli import (  # noqa: E402
     add_backend_args,
+    add_env_arg,
     add_perturbation_args,
     add_residual_args,
     argtype,
@@ -46,9 +47,11 @@ from g1_locomanip_env.cli import (  # noqa: E402
 from g1_locomanip_env.config import LAYOUT_CHOICES  # noqa: E402
 from g1_locomanip_env.evaluation import (  # noqa: E402
     EvalConfig,
+    add_comparisons,
     evaluate,
     format_episode,
     format_table,
+    markdown_table,
     plot_success,
     plot_title,
     summarize,
@@ -58,6 +61,8 @@ from g1_locomanip_env.policies import (  # noqa: E402
     ALGOS,
     BUILTIN_POLICIES,
     PolicySpec,
+    bc_spec,
+    is_bc_policy,
     is_rllib_checkpoint,
     model_spec,
     resolve_policy,
@@ -86,12 +91,15 @@ def main(argv: list[str] | None = None) -> int:
                              "from the episode's seed")
     parser.add_argument("--json", type=Path, default=None, help="write the results here")
     parser.add_argument("--plot", type=Path, default=None, help="bar chart of the success rates (PNG)")
+    parser.add_argument("--markdown", type=Path, default=None,
+                        help="the results table in markdown (scripts/benchmark_report.py joins several runs')")
+    add_env_arg(parser)
     add_perturbation_args(parser)
     add_residual_args(parser)
     add_backend_args(parser)
     args = parser.parse_args(argv)
     try:
-        config = EvalConfig(action_mode=args.action_mode, perturbation=perturbation_from_args(args),
+        config = EvalConfig(env_id=args.env, action_mode=args.action_mode, perturbation=perturbation_from_args(args),
                             residual_scales=residual_scales_from_args(args), max_steps=args.max_steps,
                             layout=args.layout)
     except ValueError as exc:
@@ -103,6 +111,10 @@ def main(argv: list[str] | None = None) -> int:
             specs[label] = PolicySpec(kind=label)
             continue
         try:
+            if is_bc_policy(label):
+                specs[label] = bc_spec(label, args.action_mode)
+                print(f"{label}: behaviour-cloned policy (task mode, deterministic)")
+                continue
             if is_rllib_checkpoint(label):
                 specs[label] = rllib_spec(label, args.action_mode)
                 print(f"{label}: RLlib PPO checkpoint (its policy module, deterministic)")
@@ -122,27 +134,32 @@ def main(argv: list[str] | None = None) -> int:
     wall = time.perf_counter() - t0
 
     blocks = [summarize(label, specs[label], episodes[label]) for label in labels]
+    add_comparisons(blocks)
     print()
     print(format_table(blocks))
-    print(f"\n{args.episodes} episodes per policy from seed {args.seed}, {args.action_mode} mode"
+    print(f"\n{args.env}: {args.episodes} episodes per policy from seed {args.seed}, {args.action_mode} mode"
           f"{', perturbed' if config.perturbation.active else ''}"
           f"{f', cut at {args.max_steps} steps' if args.max_steps else ''}; wall {wall:.1f} s on {workers} workers"
           f"{' (Ray)' if backend == 'ray' else ''}")
+    results = {
+        "episodes": args.episodes,
+        "seed": args.seed,
+        "seeds": seeds,
+        "action_mode": args.action_mode,
+        **config.to_json(),
+        "max_steps": args.max_steps,
+        "workers": workers,
+        "backend": args.backend,
+        "wall_time_s": wall,
+        "policies": {b["policy"]: b for b in blocks},
+    }
     if args.json is not None:
-        write_json(args.json, {
-            "episodes": args.episodes,
-            "seed": args.seed,
-            "seeds": seeds,
-            "action_mode": args.action_mode,
-            **config.to_json(),
-            "max_steps": args.max_steps,
-            "workers": workers,
-            "backend": args.backend,
-            "wall_time_s": wall,
-            "policies": {b["policy"]: b for b in blocks},
-        })
+        write_json(args.json, results)
+    if args.markdown is not None:
+        args.markdown.parent.mkdir(parents=True, exist_ok=True)
+        args.markdown.write_text(markdown_table([results]))
     if args.plot is not None:
-        plot_success(blocks, args.plot, plot_title(args.episodes, args.seed, config))
+        plot_success(blocks, args.plot, f"{args.env}: " + plot_title(args.episodes, args.seed, config))
     return 0
 
 

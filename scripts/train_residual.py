@@ -1,24 +1,30 @@
-"""Train a residual policy on top of the scripted expert (G1LocoManip-v0, residual mode) with stable-baselines3.
+"""Train a residual policy on top of the scripted expert (a registered task, residual mode) with stable-baselines3.
 
-    python scripts/train_residual.py --total-timesteps 200000 --time-limit-minutes 60 --n-envs 2 --seed 0 \\
-        --out out/residual_ppo
-    python scripts/evaluate.py --policy expert out/residual_ppo/model.zip --episodes 20 --seed 100
+    python scripts/train_residual.py --env G1LocoManip-Heavy-v0 --time-limit-minutes 30 --seed 0 --out runs/heavy
+    python scripts/evaluate.py --env G1LocoManip-Heavy-v0 --policy expert runs/heavy/model.zip --episodes 100 \\
+        --seed 5000 --workers 2 --json out/eval_heavy.json
 
 PPO (default) or SAC (``--algo sac``); ``--n-envs`` environments in ``SubprocVecEnv`` processes (one core each;
 torch runs one thread); ``VecNormalize`` on observations and rewards. Every training episode draws its own scene
 (seeds >= 1e6, ``g1_locomanip_env.rl.SceneSeeds``); the perturbation flags make every scene harder.
 
-The residual starts at the expert: a zero action is the expert exactly, and the expert tolerates very little
-residual, so the initial policy acts at zero. The action mean layer starts at zero (``--action-head zero``: the
-initial deterministic policy is the expert bit for bit, and its gradient is not zero, so it learns);
-stable-baselines3's orthogonal init with gain 0.01 (``--action-head ortho``) gives residuals up to ~0.03 that
-already make the robot fall on seeds 1 and 2. The exploration noise starts small, ``--log-std-init -4`` (std
-0.018): white residual noise of std 0.02 on all nine actions succeeds on seed 1, std 0.05 makes the robot fall on
-seeds 1 and 2 (its hand meets the box at the end of the walk to the table). The std is learned. PPO: 2048 steps
-per env and rollout (two envs: about two episodes), minibatches of 256, 10 epochs, ``--target-kl`` 0.02 (the KL
-counts the mean's shift in stds: 0.1 std on all nine actions is a KL of 0.045, with std 0.018 a residual of only
-0.002) and a learning rate of 3e-5 that stays under it (at 1e-4 the KL stop ends every update within its first
-epochs, which also stops the value function's training), gamma 0.99, GAE 0.95, nets (64, 64), no entropy bonus.
+The residual starts at the expert (the recipe of residual policy learning: Silver et al. 2018, Johannink et al.
+2019): a zero action is the expert exactly, and the expert tolerates very little residual, so the initial policy
+acts at zero. The action mean layer starts at zero (``--action-head zero``: the initial deterministic policy is the
+expert bit for bit, and its gradient is not zero, so it learns); stable-baselines3's orthogonal init with gain 0.01
+(``--action-head ortho``) gives residuals up to ~0.03 that already make the robot fall on seeds 1 and 2. The
+exploration noise starts small, ``--log-std-init -4`` (std 0.018): white residual noise of std 0.02 on all nine
+actions succeeds on seed 1, std 0.05 makes the robot fall on seeds 1 and 2 (its hand meets the box at the end of
+the walk to the table), except on the three hand channels, ``--hand-log-std-init -2.5`` (std 0.08, 4 mm of hand
+target): the perturbed tasks are lost at the hand (a heavier box sags out of the lift, a placement lands just
+outside its tolerance), and a hand residual of 5 cm rescued a 1.5 kg lift. The std is learned. For the first
+``--critic-warmup-steps`` (16,384: eight rollouts) the actor is frozen and only the critic learns, so the first
+policy updates follow advantages of a critic trained on the expert's own returns (Silver et al.'s burn-in).
+Observations and rewards are normalised (``VecNormalize``). PPO: 1024 steps per env and rollout (two envs: about
+one episode), minibatches of 256, 10 epochs, a learning rate of 1e-4 with ``--target-kl`` 0.05 (the KL counts the
+mean's shift in stds: 0.1 std on all nine actions is a KL of 0.045), gamma 0.99, GAE 0.95, nets (64, 64), no
+entropy bonus: the hyperparameters of the earlier runs' best (README, run A), with the warm-up and the hand's own
+std added.
 SAC (not tuned):
 the same start (mean layer, log-std layer at ``--log-std-init``), target entropy that of the initial noise so
 entropy tuning does not widen it, and no uniform-random warm-up (``learning_starts`` 0).
@@ -44,6 +50,7 @@ import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 from g1_locomanip_env.cli import (  # noqa: E402
+    add_env_arg,
     add_perturbation_args,
     add_residual_args,
     finite_float,
@@ -76,26 +83,31 @@ def main(argv: list[str] | None = None) -> int:
                              "re-imports torch in every env process)")
     hp = parser.add_argument_group("hyperparameters")
     hp.add_argument("--n-steps", type=positive_int("--n-steps"), default=d.n_steps,
-                    help="PPO: steps per env per rollout (default 2048: with 2 envs about two episodes)")
+                    help="PPO: steps per env per rollout (default 1024: with 2 envs about one episode)")
     hp.add_argument("--batch-size", type=positive_int("--batch-size"), default=d.batch_size,
                     help="minibatch (default 256; PPO: divides n-steps*n-envs)")
     hp.add_argument("--n-epochs", type=positive_int("--n-epochs"), default=d.n_epochs,
                     help="PPO: epochs per rollout (default 10)")
     hp.add_argument("--learning-rate", type=positive_float("--learning-rate"), default=d.learning_rate,
-                    help="default PPO 3e-5, SAC 3e-4")
+                    help="default PPO 1e-4, SAC 3e-4")
     hp.add_argument("--gamma", type=positive_float("--gamma"), default=d.gamma,
                     help="discount, in (0, 1] (default 0.99; also VecNormalize's)")
     hp.add_argument("--log-std-init", type=finite_float("--log-std-init"), default=d.log_std_init,
                     help="initial log std of the actions (default -4)")
+    hp.add_argument("--hand-log-std-init", type=finite_float("--hand-log-std-init"), default=d.hand_log_std_init,
+                    help=f"initial log-std of the three hand channels (default {d.hand_log_std_init})")
     hp.add_argument("--action-head", choices=ACTION_HEADS, default=d.action_head,
                     help="initial action mean layer: zero (the initial deterministic policy is the expert exactly; "
                          "default) or stable-baselines3's orthogonal init with gain 0.01")
     hp.add_argument("--target-kl", type=non_negative_float("--target-kl"), default=d.target_kl,
-                    help="PPO: stop a rollout's epochs past this KL (default 0.02; 0: no limit)")
+                    help="PPO: stop a rollout's epochs past this KL (default 0.05; 0: no limit)")
     hp.add_argument("--ent-coef", default=d.ent_coef,
                     help="entropy coefficient, >= 0 (SAC also auto or auto_INIT; default PPO 0, SAC auto_0.01)")
     hp.add_argument("--net-arch", type=positive_int("--net-arch"), nargs="+", default=list(d.net_arch),
                     help="hidden layers (default 64 64)")
+    hp.add_argument("--critic-warmup-steps", type=non_negative_int("--critic-warmup-steps"),
+                    default=d.critic_warmup_steps,
+                    help=f"steps with the actor frozen while the critic learns (default {d.critic_warmup_steps})")
     hp.add_argument("--buffer-size", type=positive_int("--buffer-size"), default=d.buffer_size,
                     help="SAC: replay buffer (default 2e5)")
     ev = parser.add_argument_group("evaluation and checkpoints")
@@ -110,6 +122,7 @@ def main(argv: list[str] | None = None) -> int:
     ev.add_argument("--checkpoint-freq", type=non_negative_int("--checkpoint-freq"), default=d.checkpoint_freq,
                     help="checkpoint every N env steps (0: none)")
     ev.add_argument("--verbose", type=int, default=d.verbose, help="stable-baselines3 verbosity (default 1)")
+    add_env_arg(parser)
     add_perturbation_args(parser)
     add_residual_args(parser)
     args = parser.parse_args(argv)
@@ -118,11 +131,13 @@ def main(argv: list[str] | None = None) -> int:
             algo=args.algo, total_timesteps=args.total_timesteps, time_limit_minutes=args.time_limit_minutes,
             n_envs=args.n_envs, seed=args.seed, out=args.out, start_method=args.start_method, n_steps=args.n_steps,
             batch_size=args.batch_size, n_epochs=args.n_epochs, learning_rate=args.learning_rate, gamma=args.gamma,
-            log_std_init=args.log_std_init, action_head=args.action_head, target_kl=args.target_kl,
+            log_std_init=args.log_std_init, hand_log_std_init=args.hand_log_std_init,
+            action_head=args.action_head, target_kl=args.target_kl,
             ent_coef=args.ent_coef, net_arch=tuple(args.net_arch), buffer_size=args.buffer_size,
+            critic_warmup_steps=args.critic_warmup_steps,
             eval_freq=args.eval_freq, eval_episodes=args.eval_episodes, eval_seed=args.eval_seed,
             eval_max_steps=args.eval_max_steps, checkpoint_freq=args.checkpoint_freq, verbose=args.verbose,
-            perturbation=perturbation_from_args(args), residual_scales=residual_scales_from_args(args),
+            env_id=args.env, perturbation=perturbation_from_args(args), residual_scales=residual_scales_from_args(args),
         )
     except ValueError as exc:
         parser.error(str(exc))

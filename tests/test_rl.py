@@ -46,7 +46,7 @@ def test_train_writes_model_statistics_checkpoints_and_summary(trained):
     summary = json.loads((trained / "summary.json").read_text())
     assert summary["algo"] == "ppo" and summary["timesteps"] == 128 and summary["stopped_by"] == "total_timesteps"
     assert summary["wall_time_s"] > 0 and summary["hyperparameters"]["log_std_init"] == -4.0
-    assert summary["hyperparameters"]["learning_rate"] == 3e-5 and summary["hyperparameters"]["ent_coef"] == 0.0
+    assert summary["hyperparameters"]["learning_rate"] == 1e-4 and summary["hyperparameters"]["ent_coef"] == 0.0
     assert [e["timesteps"] for e in summary["evaluations"]] == [64, 128]
     final = summary["final_eval"]
     assert final["episodes"] == 1 and final["mean_episode_length"] == 20 and final["success_rate"] == 0.0
@@ -155,8 +155,8 @@ def test_evaluate_script_json_and_table(tmp_path):
                           capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr
     result = json.loads(out.read_text())
-    assert {"episodes", "seed", "seeds", "action_mode", "perturbation", "residual_scales", "layout", "max_steps",
-            "workers", "backend", "wall_time_s", "policies"} == set(result)
+    assert {"episodes", "seed", "seeds", "env_id", "action_mode", "perturbation", "residual_scales", "layout",
+            "max_steps", "workers", "backend", "wall_time_s", "policies"} == set(result)
     assert result["backend"] == "local"
     assert result["seeds"] == [2] and result["max_steps"] == 5 and list(result["policies"]) == ["zero"]
     assert result["layout"] == "side"
@@ -174,6 +174,41 @@ def test_a_bad_training_config_is_a_clear_error(overrides, message, tmp_path):
     with pytest.raises(ValueError, match=message.replace("(", r"\(").replace(")", r"\)")):
         TrainConfig(out=tmp_path / "run", **overrides)
     assert not (tmp_path / "run").exists()
+
+
+def test_the_policy_starts_as_the_expert_and_the_actor_waits_for_the_critic(trained):
+    """Zero-initialised action mean: the first deterministic actions are exactly zero (the expert); the run's 128
+    steps are inside the critic warm-up, so the actor's parameters are still the initial ones, the critic's not."""
+    from stable_baselines3 import PPO
+
+    model = PPO.load(trained / "model.zip", device="cpu")
+    summary = json.loads((trained / "summary.json").read_text())
+    assert summary["hyperparameters"]["critic_warmup_steps"] == 16_384 and summary["actor_released_at"] is None
+    assert not model.policy.action_net.weight.any() and not model.policy.action_net.bias.any()
+    log_std = model.policy.log_std.detach().numpy()
+    assert np.all(log_std[:3] == -2.5) and np.all(log_std[3:] == -4.0)  # the hand channels explore more
+    policy = make_policy(policy_spec(str(trained)))
+    env = make_env("residual", seeds="consecutive", max_episode_steps=4, monitor=False)()
+    obs, _ = env.reset(seed=3)
+    for _ in range(4):
+        action = policy.act(obs, {})
+        assert action.shape == (9,) and not action.any()
+        obs, *_ = env.step(action)
+    env.close()
+    # the training curve: one row per finished episode (none in 128 steps) and the plot
+    assert json.loads((trained / "curve.json").read_text())["episodes"] == summary["curve"]
+    assert (trained / "curve.png").stat().st_size > 0
+
+
+def test_the_actor_moves_once_the_warmup_is_over(tmp_path):
+    summary = train(TrainConfig(total_timesteps=64, n_steps=16, batch_size=16, n_envs=1, critic_warmup_steps=32,
+                                learning_rate=1e-3, eval_episodes=0, checkpoint_freq=0, verbose=0,
+                                out=tmp_path / "run"))
+    from stable_baselines3 import PPO
+
+    assert summary["actor_released_at"] == 32
+    model = PPO.load(tmp_path / "run" / "model.zip", device="cpu")
+    assert model.policy.action_net.weight.any()  # updated after the release
 
 
 def test_train_stops_at_the_time_limit_and_saves(tmp_path):

@@ -1,0 +1,295 @@
+"""Behaviour cloning from the expert's demonstrations: a task-mode policy (an MLP from the observation to the 7
+task-space commands) fitted by regression to a Minari dataset that ``scripts/collect_demos.py --action-mode task``
+wrote, saved as one torch file, loaded and run by :mod:`g1_locomanip_env.policies` like any other policy.
+
+    result = train_bc(BCConfig(dataset=Path("out/demos_task"), out=Path("out/bc"), time_limit_minutes=20))
+    policy = BCPolicy.load("out/bc/bc_policy.pt"); action = policy.act_batch(obs[None])[0]
+
+Data: the (observation, action) pairs of the dataset's successful episodes (``successful_only``; the episode
+metadata says which), split by episode into training and validation sets (``val_fraction`` of the episodes, drawn
+from ``seed``). Observations are standardised by the training set's mean and standard deviation (stored in the
+file); actions are the env's task actions in [-1, 1]: the first six (hand target, walking velocity) fitted by mean
+squared error through a tanh, the last (``grasp``: > 0 on) by a logistic loss on its sign, which is the command
+(the expert only ever sends +-1). Adam, minibatches, one epoch at a time until ``epochs`` or the time limit;
+the weights kept are those of the epoch with the lowest validation loss.
+
+``bc_policy.pt`` holds ``format`` (:data:`BC_FORMAT`), ``state_dict``, ``obs_mean``, ``obs_std``, ``hidden``,
+``obs_size``, ``action_size``, ``action_mode`` ("task"), ``env_id`` and ``dataset`` (where it was trained from);
+it is loaded with ``weights_only=True`` (no pickled code). torch is imported only here.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from g1_locomanip_env.layers import TASK_ACTIONS
+from g1_locomanip_env.observation import OBS_LAYOUT
+
+__all__ = ["BC_FILE", "BC_FORMAT", "BCConfig", "BCPolicy", "find_dataset", "load_demos", "train_bc"]
+
+BC_FILE = "bc_policy.pt"
+BC_FORMAT = "g1-locomanip-bc-1"
+_OBS_SIZE = sum(size for size, _ in OBS_LAYOUT.values())
+_ACT_SIZE = len(TASK_ACTIONS)
+_GRASP = TASK_ACTIONS.index("grasp")
+
+
+@dataclass(frozen=True, kw_only=True)
+class BCConfig:
+    """A behaviour-cloning run: one field per flag of ``scripts/train_bc.py`` (its ``--help`` explains them).
+    ``dataset``: a datasets root written by ``collect_demos.py --out`` (with one dataset, or ``dataset_id``) or a
+    dataset's own directory; ``time_limit_minutes`` None: no wall-clock limit; ``max_episodes`` None: all."""
+
+    dataset: Path
+    out: Path
+    dataset_id: str | None = None
+    time_limit_minutes: float | None = 20.0
+    epochs: int = 200
+    hidden: tuple[int, ...] = (256, 256)
+    batch_size: int = 1024
+    learning_rate: float = 1e-3
+    weight_decay: float = 1e-5
+    val_fraction: float = 0.1
+    successful_only: bool = True
+    max_episodes: int | None = None
+    seed: int = 0
+    #: the task the dataset must have been collected on (None: any)
+    env_id: str | None = None
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "dataset", Path(self.dataset))
+        object.__setattr__(self, "out", Path(self.out))
+        object.__setattr__(self, "hidden", tuple(int(h) for h in self.hidden))
+        for name, low in (("epochs", 1), ("batch_size", 1), ("seed", 0)):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < low:
+                raise ValueError(f"BCConfig.{name} (--{name.replace('_', '-')}) must be an integer >= {low}, "
+                                 f"got {value!r}")
+        if not self.hidden or min(self.hidden) < 1:
+            raise ValueError(f"BCConfig.hidden (--hidden) must be one or more positive sizes, got {self.hidden}")
+        for name in ("learning_rate", "time_limit_minutes"):
+            value = getattr(self, name)
+            if value is not None and not (math.isfinite(value) and value > 0):
+                raise ValueError(f"BCConfig.{name} (--{name.replace('_', '-')}) must be > 0, got {value!r}")
+        if not (math.isfinite(self.weight_decay) and self.weight_decay >= 0):
+            raise ValueError(f"BCConfig.weight_decay (--weight-decay) must be >= 0, got {self.weight_decay!r}")
+        if not 0 <= self.val_fraction < 1:
+            raise ValueError(f"BCConfig.val_fraction (--val-fraction) must be in [0, 1), got {self.val_fraction!r}")
+        if self.max_episodes is not None and (not isinstance(self.max_episodes, int) or self.max_episodes < 1):
+            raise ValueError(f"BCConfig.max_episodes (--max-episodes) must be an integer >= 1, "
+                             f"got {self.max_episodes!r}")
+
+
+# ---------------------------------------------------------------------------------------------------- data
+def find_dataset(path: Path, dataset_id: str | None = None):
+    """The Minari dataset at ``path``: a datasets root (``collect_demos.py --out``) holding one dataset, or the one
+    named ``dataset_id``; a dataset's directory; or its ``data`` directory. ``ValueError`` naming what is there."""
+    import minari
+
+    path = Path(path)
+    if dataset_id is not None:
+        path = path / dataset_id
+    candidates = [path / "data", path] if (path / "data" / "metadata.json").is_file() or (
+        path / "metadata.json").is_file() else sorted(p.parent for p in path.glob("**/data/metadata.json")
+                                                      if ".build-" not in str(p) and ".old-" not in str(p))
+    candidates = [c for c in candidates if (c / "metadata.json").is_file()]
+    if not candidates:
+        raise ValueError(f"{path}: no Minari dataset here (expected the --out directory of collect_demos.py)")
+    if len(candidates) > 1:
+        ids = [str(c.parent.relative_to(path)) for c in candidates]
+        raise ValueError(f"{path} holds {len(candidates)} datasets ({', '.join(ids)}): name one with --dataset-id")
+    return minari.MinariDataset(candidates[0])
+
+
+def load_demos(dataset, *, successful_only: bool = True, max_episodes: int | None = None
+               ) -> tuple[NDArray[np.float32], NDArray[np.float32], NDArray[np.int64], dict[str, Any]]:
+    """The (observation, action) pairs of a task-mode dataset's episodes: ``obs`` (N, 88), ``actions`` (N, 7),
+    ``episode`` (N,) the episode index of each pair, and ``info`` (episodes used, skipped, env id). Raises
+    ``ValueError`` for a dataset of another action mode or with no usable episode."""
+    meta = dataset.storage.metadata
+    mode = meta.get("action_mode")
+    if mode != "task":
+        raise ValueError(f"behaviour cloning needs a task-mode dataset (collect_demos.py --action-mode task); this "
+                         f"one is {mode!r}")
+    n = dataset.total_episodes
+    episode_meta = list(dataset.storage.get_episode_metadata(range(n)))
+    keep = [i for i in range(n) if episode_meta[i].get("success", False) or not successful_only]
+    if max_episodes is not None:
+        keep = keep[:max_episodes]
+    if not keep:
+        raise ValueError(f"the dataset has no {'successful ' if successful_only else ''}episode out of {n}")
+    obs, act, ep = [], [], []
+    for k, episode in enumerate(dataset.iterate_episodes(keep)):
+        o = np.asarray(episode.observations, dtype=np.float32)[:-1]
+        a = np.asarray(episode.actions, dtype=np.float32)
+        if o.shape[1:] != (_OBS_SIZE,) or a.shape[1:] != (_ACT_SIZE,):
+            raise ValueError(f"episode {keep[k]}: observations {o.shape}, actions {a.shape}; expected (T, "
+                             f"{_OBS_SIZE}) and (T, {_ACT_SIZE})")
+        obs.append(o)
+        act.append(a)
+        ep.append(np.full(len(a), k))
+    env_config = meta.get("env_config") or {}
+    if isinstance(env_config, str):
+        env_config = json.loads(env_config)
+    info = {"episodes": len(keep), "skipped": n - len(keep), "total_episodes": n,
+            "env_id": env_config.get("env_id")}
+    return np.concatenate(obs), np.concatenate(act), np.concatenate(ep), info
+
+
+# ---------------------------------------------------------------------------------------------------- model
+def _network(hidden: tuple[int, ...]):
+    import torch
+
+    layers: list[Any] = []
+    size = _OBS_SIZE
+    for h in hidden:
+        layers += [torch.nn.Linear(size, h), torch.nn.ELU()]
+        size = h
+    layers.append(torch.nn.Linear(size, _ACT_SIZE))
+    return torch.nn.Sequential(*layers)
+
+
+class BCPolicy:
+    """A trained BC network with its observation statistics; :meth:`act_batch` maps observations to actions."""
+
+    def __init__(self, net, obs_mean: NDArray[np.float32], obs_std: NDArray[np.float32], meta: dict[str, Any]):
+        self.net, self.obs_mean, self.obs_std, self.meta = net, obs_mean, obs_std, meta
+
+    def raw(self, obs):
+        """The network's output (torch) on raw observations (torch or numpy, (N, 88))."""
+        import torch
+
+        x = torch.as_tensor(np.asarray(obs, dtype=np.float32))
+        return self.net((x - torch.as_tensor(self.obs_mean)) / torch.as_tensor(self.obs_std))
+
+    def act_batch(self, obs: NDArray[np.float32]) -> NDArray[np.float32]:
+        """Actions (N, 7) in [-1, 1]: tanh of the first six outputs, the grasp output's sign as +-1."""
+        import torch
+
+        with torch.no_grad():
+            y = self.raw(obs).numpy()
+        a = np.tanh(y)
+        a[:, _GRASP] = np.where(y[:, _GRASP] > 0, 1.0, -1.0)
+        return a.astype(np.float32)
+
+    def save(self, path: Path) -> None:
+        import torch
+
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(path.name + ".tmp")
+        torch.save({"format": BC_FORMAT, "state_dict": self.net.state_dict(),
+                    "obs_mean": torch.as_tensor(self.obs_mean), "obs_std": torch.as_tensor(self.obs_std),
+                    "obs_size": _OBS_SIZE, "action_size": _ACT_SIZE, **self.meta}, tmp)
+        tmp.replace(path)
+
+    @classmethod
+    def load(cls, path: str | Path) -> BCPolicy:
+        """The policy saved at ``path``; ``ValueError`` if it is not a BC policy file of this format."""
+        import torch
+
+        torch.set_num_threads(1)
+        try:
+            d = torch.load(Path(path), map_location="cpu", weights_only=True)
+        except Exception as exc:  # torch's own errors on a foreign or damaged file
+            raise ValueError(f"{path}: not a BC policy file ({exc})") from exc
+        if not isinstance(d, dict) or d.get("format") != BC_FORMAT:
+            raise ValueError(f"{path}: not a BC policy file of format {BC_FORMAT!r}")
+        if (d["obs_size"], d["action_size"]) != (_OBS_SIZE, _ACT_SIZE):
+            raise ValueError(f"{path}: acts in ({d['action_size']},) from ({d['obs_size']},); the env's task mode "
+                             f"needs ({_ACT_SIZE},) from ({_OBS_SIZE},)")
+        net = _network(tuple(d["hidden"]))
+        net.load_state_dict(d["state_dict"])
+        net.eval()
+        meta = {k: d[k] for k in ("hidden", "action_mode", "env_id", "dataset")}
+        return cls(net, d["obs_mean"].numpy(), d["obs_std"].numpy(), meta)
+
+
+def _loss(net_out, target):
+    import torch
+
+    y = net_out
+    cont = torch.mean((torch.tanh(y[:, :_GRASP]) - target[:, :_GRASP]) ** 2)
+    grasp = torch.nn.functional.binary_cross_entropy_with_logits(y[:, _GRASP], (target[:, _GRASP] > 0).float())
+    return cont + 0.1 * grasp, cont, grasp
+
+
+def train_bc(config: BCConfig, *, log=print) -> dict[str, Any]:
+    """Fit, keep the best epoch, write ``out/bc_policy.pt`` and ``out/summary.json``; returns the summary (data,
+    epochs, losses per epoch, wall time)."""
+    import torch
+
+    t0 = time.perf_counter()
+    torch.manual_seed(config.seed)
+    torch.set_num_threads(1)
+    dataset = find_dataset(config.dataset, config.dataset_id)
+    obs, act, ep, info = load_demos(dataset, successful_only=config.successful_only,
+                                    max_episodes=config.max_episodes)
+    if config.env_id is not None and info["env_id"] != config.env_id:
+        raise ValueError(f"--env {config.env_id}: the dataset was collected on {info['env_id']}")
+    rng = np.random.default_rng(config.seed)
+    n_ep = int(ep.max()) + 1
+    n_val = int(round(config.val_fraction * n_ep)) if n_ep > 1 else 0
+    val_eps = set(rng.permutation(n_ep)[:n_val].tolist())
+    is_val = np.isin(ep, list(val_eps))
+    train_obs, train_act = obs[~is_val], act[~is_val]
+    mean = train_obs.mean(axis=0)
+    std = np.maximum(train_obs.std(axis=0), 1e-3).astype(np.float32)  # constant features (e.g. a phase never seen)
+    net = _network(config.hidden)
+    policy = BCPolicy(net, mean.astype(np.float32), std,
+                      {"hidden": list(config.hidden), "action_mode": "task", "env_id": info["env_id"],
+                       "dataset": str(config.dataset)})
+    opt = torch.optim.Adam(net.parameters(), lr=config.learning_rate, weight_decay=config.weight_decay)
+    x = torch.as_tensor(train_obs)
+    y = torch.as_tensor(train_act)
+    xv, yv = torch.as_tensor(obs[is_val]), torch.as_tensor(act[is_val])
+    limit = None if config.time_limit_minutes is None else 60.0 * config.time_limit_minutes
+    curve: list[dict[str, float]] = []
+    best, best_state = math.inf, None
+    g = torch.Generator().manual_seed(config.seed)
+    for epoch in range(1, config.epochs + 1):
+        net.train()
+        order = torch.randperm(len(x), generator=g)
+        total = 0.0
+        for start in range(0, len(x), config.batch_size):
+            idx = order[start:start + config.batch_size]
+            loss, _, _ = _loss(policy.raw(x[idx]), y[idx])
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+            total += loss.item() * len(idx)
+        net.eval()
+        with torch.no_grad():
+            val = _loss(policy.raw(xv), yv) if len(xv) else None
+        row = {"epoch": epoch, "train_loss": total / len(x), "wall_time_s": time.perf_counter() - t0}
+        if val is not None:
+            row.update(val_loss=float(val[0]), val_mse=float(val[1]), val_grasp_bce=float(val[2]))
+        curve.append(row)
+        score = row.get("val_loss", row["train_loss"])
+        if score < best:
+            best, best_state = score, {k: v.clone() for k, v in net.state_dict().items()}
+        log(f"epoch {epoch:3d}  train {row['train_loss']:.5f}" +
+            (f"  val {row['val_loss']:.5f} (mse {row['val_mse']:.5f})" if val is not None else "") +
+            f"  {row['wall_time_s']:.0f} s")
+        if limit is not None and time.perf_counter() - t0 > limit:
+            log(f"time limit of {config.time_limit_minutes:g} min reached after epoch {epoch}")
+            break
+    net.load_state_dict(best_state)
+    net.eval()
+    path = config.out / BC_FILE
+    policy.save(path)
+    summary = {"policy": str(path), "config": {k: (str(v) if isinstance(v, Path) else v)
+                                               for k, v in asdict(config).items()},
+               "data": {**info, "pairs": len(obs), "train_pairs": int(len(x)), "val_pairs": int(len(xv)),
+                        "val_episodes": n_val},
+               "epochs": len(curve), "best_loss": best, "curve": curve, "wall_time_s": time.perf_counter() - t0}
+    (config.out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    return summary

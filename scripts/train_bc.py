@@ -1,0 +1,97 @@
+"""Behaviour cloning from the scripted expert's task-mode demonstrations: an MLP from the observation to the task
+action, fitted to a Minari dataset of ``scripts/collect_demos.py --action-mode task``, saved as ``OUT/bc_policy.pt``.
+
+    python scripts/collect_demos.py --episodes 200 --action-mode task --seed 1000000 --out out/demos_task
+    python scripts/train_bc.py --dataset out/demos_task --time-limit-minutes 20 --out out/bc
+    python scripts/evaluate.py --action-mode task --policy expert out/bc/bc_policy.pt --episodes 50 --seed 500
+
+Trains on the dataset's successful episodes (``--all-episodes``: every one), a tenth of them held out for the
+validation loss (the weights kept are the best epoch's), until ``--epochs`` or the time limit, on one CPU thread.
+Writes ``OUT/bc_policy.pt``, ``OUT/summary.json`` (data, config, the loss per epoch) and ``OUT/loss.png``. The
+library behind it is ``g1_locomanip_env.bc`` (its docstring: the losses, the file's contents).
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")  # before numpy / torch
+
+import argparse  # noqa: E402
+import sys  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+from g1_locomanip_env.bc import BCConfig, train_bc  # noqa: E402
+from g1_locomanip_env.cli import non_negative_int, positive_float, positive_int, write_json  # noqa: E402
+
+
+def plot_loss(summary: dict, path: Path) -> None:
+    """Training and validation loss against epochs (PNG)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    curve = summary["curve"]
+    fig, ax = plt.subplots(figsize=(5.5, 3.4))
+    ax.semilogy([r["epoch"] for r in curve], [r["train_loss"] for r in curve], label="train")
+    if "val_loss" in curve[0]:
+        ax.semilogy([r["epoch"] for r in curve], [r["val_loss"] for r in curve], label="validation")
+    ax.set_xlabel("epoch")
+    ax.set_ylabel("loss (MSE + 0.1 grasp BCE)")
+    d = summary["data"]
+    ax.set_title(f"BC on {d['episodes']} demos ({d['pairs']} pairs), {summary['wall_time_s'] / 60:.1f} min",
+                 fontsize=9)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def main(argv: list[str] | None = None) -> int:
+    d = BCConfig(dataset=Path("."), out=Path("."))  # the defaults
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--dataset", type=Path, required=True,
+                        help="the --out directory of collect_demos.py --action-mode task (or a dataset directory)")
+    parser.add_argument("--dataset-id", default=None, help="which dataset, if the directory holds several")
+    parser.add_argument("--out", type=Path, required=True, help="output directory (bc_policy.pt, summary.json)")
+    parser.add_argument("--time-limit-minutes", type=positive_float("--time-limit-minutes"),
+                        default=d.time_limit_minutes, help=f"stop after this long (default {d.time_limit_minutes:g})")
+    parser.add_argument("--epochs", type=positive_int("--epochs"), default=d.epochs,
+                        help=f"at most this many epochs (default {d.epochs})")
+    parser.add_argument("--hidden", type=positive_int("--hidden"), nargs="+", default=list(d.hidden),
+                        help=f"hidden layer sizes (default {' '.join(map(str, d.hidden))})")
+    parser.add_argument("--batch-size", type=positive_int("--batch-size"), default=d.batch_size,
+                        help=f"default {d.batch_size}")
+    parser.add_argument("--learning-rate", type=positive_float("--learning-rate"), default=d.learning_rate,
+                        help=f"Adam's (default {d.learning_rate:g})")
+    parser.add_argument("--max-episodes", type=positive_int("--max-episodes"), default=None,
+                        help="use at most this many (successful) episodes, in dataset order (default: all)")
+    parser.add_argument("--all-episodes", action="store_true", help="train on failed episodes too")
+    parser.add_argument("--seed", type=non_negative_int("--seed"), default=d.seed, help="default 0")
+    parser.add_argument("--env", default=None, metavar="ID",
+                        help="the task the dataset must have been collected on (default: any; evaluate with "
+                             "scripts/evaluate.py --env ID)")
+    parser.add_argument("--json", type=Path, default=None, help="also write the summary here")
+    args = parser.parse_args(argv)
+    try:
+        config = BCConfig(dataset=args.dataset, out=args.out, dataset_id=args.dataset_id,
+                          time_limit_minutes=args.time_limit_minutes, epochs=args.epochs, hidden=tuple(args.hidden),
+                          batch_size=args.batch_size, learning_rate=args.learning_rate,
+                          successful_only=not args.all_episodes, max_episodes=args.max_episodes, seed=args.seed,
+                          env_id=args.env)
+        summary = train_bc(config)
+    except ValueError as exc:
+        parser.error(str(exc))
+    plot_loss(summary, args.out / "loss.png")
+    data = summary["data"]
+    print(f"trained on {data['episodes']} episodes ({data['pairs']} pairs; {data['skipped']} skipped), "
+          f"{summary['epochs']} epochs in {summary['wall_time_s']:.0f} s; best loss {summary['best_loss']:.5f}; "
+          f"wrote {summary['policy']}, {args.out / 'summary.json'}, {args.out / 'loss.png'}")
+    if args.json is not None:
+        write_json(args.json, summary)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

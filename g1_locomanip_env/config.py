@@ -246,12 +246,13 @@ TASKS: dict[str, Perturbation] = {
     NOMINAL_TASK: Perturbation(),
     # the object 2.4x heavier than the controllers' payload model believes
     "G1LocoManip-Heavy-v0": Perturbation(object_mass_kg=1.2),
-    # 30 N x 0.2 s (6 N s) on the pelvis every 2 s while the object is held, each from a direction of its own
-    "G1LocoManip-Push-v0": Perturbation(push_n=30.0, push_s=0.2, push_every_s=2.0),
+    # 40 N x 0.1 s (4 N s) on the pelvis every 2.5 s while the object is held, each from a direction of its own
+    # (the carrying pushes of the push sweeps; 30 N x 0.2 s every 2 s felled the expert in 6 of 6 scenes)
+    "G1LocoManip-Push-v0": Perturbation(push_n=40.0, push_s=0.1, push_every_s=2.5),
     # floor, table and object friction halved
     "G1LocoManip-Slippery-v0": Perturbation(friction_scale=0.5),
     # all three
-    "G1LocoManip-Hard-v0": Perturbation(object_mass_kg=1.2, push_n=30.0, push_s=0.2, push_every_s=2.0,
+    "G1LocoManip-Hard-v0": Perturbation(object_mass_kg=1.2, push_n=40.0, push_s=0.1, push_every_s=2.5,
                                         friction_scale=0.5),
 }
 

@@ -27,7 +27,9 @@ the env was made with), and this module's keys (:func:`collection_metadata`): ``
 ``scene_randomization`` (the ranges, or None on the nominal scene), ``perturbation``, ``layout``,
 ``episode_seeds``, ``code`` (package, version, git commit, uncommitted changes). Per episode
 (``ds.storage.get_episode_metadata([i])``): ``seed``, ``success``, ``final_phase``, ``terminated``,
-``truncated``, ``steps``, ``episode_return``, ``code_version``.
+``truncated``, ``steps``, ``episode_return``, ``code_version``, ``scene`` (the episode's
+:class:`~g1_locomanip_env.config.SceneConfig` as JSON: tables, object, target, friction, perturbation applied) and
+``object_mass_kg``, to filter episodes by.
 
 Every finished episode is written atomically (a ``*.tmp`` file, then ``os.replace``), so an interruption keeps all
 finished episodes and leaves no partial file (leftover temporaries are removed at start and end); a rerun collects
@@ -231,6 +233,7 @@ def _collect_job(job: tuple[int, dict[str, Any], str, str], report: Callable[[in
         _WORKER.update(key=key, env=_make_env(config))
     episode = rollout(_WORKER["env"], make_policy(_EXPERT), seed, record=True, progress=report)
     s, t = episode.summary, episode.trajectory
+    scene = _WORKER["env"].unwrapped.scene_config  # the episode's scene, perturbation applied
     summary = {
         "seed": s.seed,
         "steps": s.steps,
@@ -241,6 +244,8 @@ def _collect_job(job: tuple[int, dict[str, Any], str, str], report: Callable[[in
         "return": s.episode_return,
         "wall_s": s.wall_time_s,
         "code_version": code,
+        "scene": json.dumps(asdict(scene)),
+        "object_mass_kg": float(scene.object_mass_kg),
     }
     write_episode(Path(path), _arrays(t), {"format": STAGING_FORMAT, "config": config, **summary})
     return summary
@@ -372,12 +377,15 @@ def build_dataset(out: Path, dataset_id: str, seeds: list[int], config: dict[str
         f"(reset's first); string infos (phase, qp_status, qp_fallback) are UTF-8 strings. "
         f"Collected by scripts/collect_demos.py ({code_permalink(code)}). Metadata keys action_mode, env_config, "
         f"scene_randomization, perturbation, layout, episode_seeds and code say how; episode metadata: seed, "
-        f"success, final_phase, terminated, truncated, steps, episode_return, code_version."
+        f"success, final_phase, terminated, truncated, steps, episode_return, code_version, scene (JSON of the "
+        f"episode's SceneConfig), object_mass_kg."
     )
     episode_metadata = [
         {"success": bool(m["success"]), "final_phase": str(m["final_phase"]), "terminated": bool(m["terminated"]),
          "truncated": bool(m["truncated"]), "steps": int(m["steps"]), "episode_return": float(m["return"]),
-         "code_version": str(m.get("code_version", _UNRECORDED))}
+         "code_version": str(m.get("code_version", _UNRECORDED)),
+         # the scene, to filter episodes by (JSON of SceneConfig; staged before scenes were recorded: "unknown")
+         "scene": str(m.get("scene", "unknown")), "object_mass_kg": float(m.get("object_mass_kg", float("nan")))}
         for m in metas
     ]
 

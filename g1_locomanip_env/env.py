@@ -117,6 +117,24 @@ timestep), ``scene``, ``sim`` (:class:`SimConfig`), ``layout``, ``randomize_scen
 bridge, the robot's Pinocchio model); ``env.unwrapped.model``, ``.data``, ``.robot``, ``.scene_config`` and
 ``.pinocchio_state()`` are its.
 
+## Registered tasks
+Importing the package registers the nominal task and four perturbed variants (``g1_locomanip_env.TASKS``; each is
+this env with a ``perturbation`` kwarg, which a ``perturbation=`` given to ``gym.make`` replaces). The expert's
+success (residual mode, held-out scenes from seed 5000, ``scripts/evaluate.py --env ID --policy expert --episodes N
+--seed 5000``; 2026-12-18):
+
+==========================  ==============================================================  =================
+id                          perturbation (not known to the controllers)                      expert
+==========================  ==============================================================  =================
+``G1LocoManip-v0``          none                                                             40/40 (seed 500)
+``G1LocoManip-Heavy-v0``    a 1.2 kg object (the scenes' 0.3-1.0 kg is what the controllers   37/100
+                            believe)
+``G1LocoManip-Push-v0``     40 N x 0.1 s on the pelvis every 2.5 s while the object is held,  8/10 (2 falls)
+                            each from its own direction
+``G1LocoManip-Slippery-v0`` floor, table and object friction x 0.5                            10/10
+``G1LocoManip-Hard-v0``     all three                                                        2/10 (1 fall)
+==========================  ==============================================================  =================
+
 ## Version history
 * v0: residual, task and torque action modes; proprioception, object, target, phase, contacts.
 """

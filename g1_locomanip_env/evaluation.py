@@ -31,7 +31,7 @@ from g1_locomanip_env.parallel import run_parallel
 from g1_locomanip_env.policies import PolicySpec, make_policy
 from g1_locomanip_env.rl import make_env
 from g1_locomanip_env.rollout import EpisodeSummary, rollout
-from g1_locomanip_env.stats import two_proportion_test, wilson_interval
+from g1_locomanip_env.stats import mcnemar_exact, two_proportion_test, wilson_interval
 
 #: the policy the others are compared with
 REFERENCE_POLICY = "expert"
@@ -240,11 +240,20 @@ def format_table(blocks: list[dict[str, Any]]) -> str:
 
 def compare(block: dict[str, Any], reference: dict[str, Any]) -> dict[str, Any]:
     """``block``'s success against ``reference``'s (two :func:`summarize` blocks on the same scenes): the
-    difference of the rates, the two-proportion z-test (z, two-sided p) and whether the 95% intervals overlap."""
+    difference of the rates, the two-proportion z-test (z, two-sided p) and whether the 95% intervals overlap; with
+    the per-episode records of the same seeds also the paired comparison: ``rescued`` (scenes only ``block`` won),
+    ``lost`` (only the reference) and McNemar's exact ``mcnemar_p``."""
     z, p = two_proportion_test(block["successes"], block["episodes"], reference["successes"], reference["episodes"])
     (lo, hi), (ref_lo, ref_hi) = block["success_ci95"], reference["success_ci95"]
-    return {"reference": reference["policy"], "difference": block["success_rate"] - reference["success_rate"],
-            "z": z, "p_value": p, "intervals_overlap": not (lo > ref_hi or ref_lo > hi)}
+    out = {"reference": reference["policy"], "difference": block["success_rate"] - reference["success_rate"],
+           "z": z, "p_value": p, "intervals_overlap": not (lo > ref_hi or ref_lo > hi)}
+    mine = {e["seed"]: bool(e["success"]) for e in block.get("per_episode", [])}
+    theirs = {e["seed"]: bool(e["success"]) for e in reference.get("per_episode", [])}
+    if mine and mine.keys() == theirs.keys():  # the same scenes: the paired test too
+        wins = sum(mine[s] and not theirs[s] for s in mine)
+        losses = sum(theirs[s] and not mine[s] for s in mine)
+        out.update(rescued=wins, lost=losses, mcnemar_p=mcnemar_exact(wins, losses))
+    return out
 
 
 def add_comparisons(blocks: list[dict[str, Any]], reference: str = REFERENCE_POLICY) -> None:
@@ -263,9 +272,10 @@ def _policy_name(label: str) -> str:
 def markdown_table(results: list[dict[str, Any]]) -> str:
     """One markdown table of evaluation results (the JSONs ``scripts/evaluate.py --json`` writes, one per task
     or run): a row per policy with its success and 95% Wilson interval, the difference to the expert of the same
-    run and the two-proportion test's p-value, falls, drops and QP failures."""
+    run and the two-proportion test's p-value, falls, drops, QP failures, and the paired comparison on the same
+    scenes (won / lost against the expert, McNemar's exact p)."""
     lines = ["| task | mode | scenes (seeds) | policy | success | 95% CI | vs expert | p | falls | drops "
-             "| QP failures |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+             "| QP failures | scenes won/lost (McNemar p) |", "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in results:
         blocks = list(r["policies"].values())
         seeds = f"{r['episodes']} ({r['seed']}-{r['seed'] + r['episodes'] - 1})"
@@ -274,11 +284,13 @@ def markdown_table(results: list[dict[str, Any]]) -> str:
             vs = b.get("vs_reference")
             diff = "—" if vs is None else f"{100 * vs['difference']:+.1f} pts"
             pval = "—" if vs is None else f"{vs['p_value']:.3g}"
+            paired = "—" if vs is None or "mcnemar_p" not in vs else (
+                f"{vs['rescued']}/{vs['lost']} ({vs['mcnemar_p']:.3g})")
             lines.append(f"| {r.get('env_id', NOMINAL_TASK)} | {r['action_mode']} | {seeds} "
                          f"| {_policy_name(b['policy'])} "
                          f"| {b['successes']}/{b['episodes']} = {100 * b['success_rate']:.1f}% "
                          f"| {100 * lo:.0f}-{100 * hi:.0f}% | {diff} | {pval} | {b['falls']} | {b['drops']} "
-                         f"| {b['qp_failures']} |")
+                         f"| {b['qp_failures']} | {paired} |")
     return "\n".join(lines) + "\n"
 
 

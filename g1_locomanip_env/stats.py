@@ -1,11 +1,11 @@
 """Small statistics used by the sweep, evaluation and benchmark scripts: the Wilson interval of a success rate and
-the two-proportion z-test between two of them."""
+the two-proportion z-test between two of them, and McNemar's exact test when they were measured on the same scenes."""
 
 from __future__ import annotations
 
 import math
 
-__all__ = ["two_proportion_test", "wilson_interval"]
+__all__ = ["mcnemar_exact", "two_proportion_test", "wilson_interval"]
 
 
 def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
@@ -31,3 +31,16 @@ def two_proportion_test(k1: int, n1: int, k2: int, n2: int) -> tuple[float, floa
         return (0.0, 1.0)
     z = (k1 / n1 - k2 / n2) / math.sqrt(var)
     return (z, math.erfc(abs(z) / math.sqrt(2)))
+
+
+def mcnemar_exact(wins: int, losses: int) -> float:
+    """McNemar's exact test of two policies on the same scenes: ``wins`` scenes only the first succeeded on,
+    ``losses`` only the second; the two-sided p-value of H0 "a discordant scene is equally likely either way",
+    2 P(X <= min(wins, losses)) for X ~ Binomial(wins + losses, 1/2), capped at 1 (1 with no discordant scene)."""
+    if wins < 0 or losses < 0:
+        raise ValueError(f"mcnemar_exact: counts must be >= 0, got {wins}, {losses}")
+    n = wins + losses
+    if n == 0:
+        return 1.0
+    tail = sum(math.comb(n, k) for k in range(min(wins, losses) + 1)) / 2**n
+    return min(1.0, 2.0 * tail)

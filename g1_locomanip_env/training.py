@@ -297,6 +297,8 @@ def plot_curve(curve: list[dict[str, Any]], evaluations: list[dict[str, Any]], p
     if evaluations:
         axes[0].plot([e["timesteps"] for e in evaluations], [100 * e["success_rate"] for e in evaluations], "o",
                      label="evaluation (deterministic)")
+    for ax in axes[:2]:
+        ax.xaxis.set_major_formatter(lambda x, _pos: f"{x / 1000:g}k")
     axes[0].set(xlabel="environment steps", ylabel="success, %", ylim=(0, 100))
     if curve or evaluations:
         axes[0].legend(fontsize=7)

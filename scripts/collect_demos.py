@@ -34,7 +34,8 @@ Contents of an episode of T steps (``ep = ds[i]``, episodes in seed order):
   strings; Minari reads them back as object arrays of ``bytes``: ``ep.infos["phase"].astype(str)`` decodes them.
   ``phase_index`` is the same phase as an int (``controllers.expert.Phase``).
 * Episode metadata (``next(ds.storage.get_episode_metadata([i]))``): ``seed``, ``success``, ``final_phase``,
-  ``terminated``, ``truncated``, ``steps``, ``episode_return``, ``code_version`` (the code that collected it).
+  ``terminated``, ``truncated``, ``steps``, ``episode_return``, ``code_version`` (the code that collected it),
+  ``scene`` (the episode's ``SceneConfig`` as JSON: ``json.loads`` it) and ``object_mass_kg``, to filter by.
 * Dataset metadata (``ds.storage.metadata``, partly printed by ``minari show``): ``author`` (the project,
   "g1-locomanip contributors": no personal data), ``code_permalink`` (package, version and git commit at
   collection time; the repository URL is not known), ``description``, ``algorithm_name``, ``requirements``,

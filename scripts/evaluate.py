@@ -1,15 +1,20 @@
-"""Evaluate policies on G1LocoManip-v0 over randomised scenes: success rate (95% Wilson interval), falls, drops,
-return, episode length, QP failures; one comparison table, one JSON block per policy.
+"""Evaluate policies on a registered task (``--env``, default G1LocoManip-v0) over randomised scenes: success rate
+(95% Wilson interval), falls, drops, return, episode length, QP failures; each policy against the expert of the
+same run (the difference of the success rates and the pooled two-proportion z-test's two-sided p-value); one
+comparison table, one JSON block per policy, the markdown table (``--markdown``) and a bar chart (``--plot``).
 
-    python scripts/evaluate.py --policy expert zero random out/residual_ppo/model.zip --episodes 20 --seed 100 \\
-        --workers 2 --json out/eval.json
+    python scripts/evaluate.py --env G1LocoManip-Heavy-v0 --policy expert runs/heavy/model.zip --episodes 100 \\
+        --seed 5000 --workers 2 --json out/eval_heavy.json --markdown out/eval_heavy.md
+    python scripts/evaluate.py --action-mode task --policy expert out/bc/bc_policy.pt --episodes 50 --seed 5000
 
 Policies: ``expert`` (the scripted expert, ``ScriptedExpert``; in residual mode the zero residual), ``zero`` (the
 zero action), ``random`` (uniform actions in [-1, 1], seeded by the episode's seed) or the path of a
 stable-baselines3 model saved by ``scripts/train_residual.py`` (``model.zip``, a checkpoint ``*_N_steps.zip``, or
 the run directory holding ``model.zip``; PPO or SAC, read from the zip unless ``--algo`` says; deterministic
 actions). A model's observation normalisation is the ``VecNormalize`` statistics saved next to it
-(``vecnormalize.pkl``, or ``<prefix>_vecnormalize_N_steps.pkl`` for a checkpoint), applied as in training.
+(``vecnormalize.pkl``, or ``<prefix>_vecnormalize_N_steps.pkl`` for a checkpoint), applied as in training. Also an
+RLlib checkpoint (``scripts/train_rllib.py``) or a behaviour-cloned policy (``bc_policy.pt`` of
+``scripts/train_bc.py``, or its directory; task mode).
 
 Episode i of every policy uses reset seed S + i with scene randomisation (seed 0 is the nominal scene; training
 draws its scenes from seeds >= 1e6), so all policies meet the same scenes. Episodes end as the env ends them

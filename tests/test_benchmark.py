@@ -21,7 +21,7 @@ from g1_locomanip_env.evaluation import EvalConfig, add_comparisons, compare, ma
 from g1_locomanip_env.policies import PolicySpec, make_policy, policy_spec, resolve_policy
 from g1_locomanip_env.rl import make_env
 from g1_locomanip_env.rollout import rollout
-from g1_locomanip_env.stats import two_proportion_test, wilson_interval
+from g1_locomanip_env.stats import mcnemar_exact, two_proportion_test, wilson_interval
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -81,9 +81,10 @@ def test_env_flag_is_the_base_the_perturbation_flags_change():
     add_perturbation_args(parser)
     assert perturbation_from_args(parser.parse_args([])) == Perturbation()
     args = parser.parse_args(["--env", "G1LocoManip-Hard-v0", "--friction-scale", "0.7"])
-    assert perturbation_from_args(args) == Perturbation(object_mass_kg=1.2, push_n=30.0, friction_scale=0.7)
+    assert perturbation_from_args(args) == Perturbation(object_mass_kg=1.2, push_n=40.0, push_s=0.1, push_every_s=2.5,
+                                                        friction_scale=0.7)
     args = parser.parse_args(["--env", "G1LocoManip-Heavy-v0", "--perturb", "push"])
-    assert perturbation_from_args(args) == Perturbation(object_mass_kg=1.2, push_n=30.0)
+    assert perturbation_from_args(args) == Perturbation(object_mass_kg=1.2, push_n=40.0, push_s=0.1, push_every_s=2.5)
     with pytest.raises(SystemExit):
         parser.parse_args(["--env", "G1LocoManip-Icy-v0"])
 
@@ -122,6 +123,15 @@ def test_two_proportion_test_known_values_and_the_chi_square_identity():
         two_proportion_test(6, 5, 1, 5)
 
 
+def test_mcnemar_exact_known_values():
+    # 9 scenes won against 1 lost: 2 * (C(10,0) + C(10,1)) / 2^10 = 22 / 1024
+    assert mcnemar_exact(9, 1) == pytest.approx(22 / 1024) == mcnemar_exact(1, 9)
+    assert mcnemar_exact(0, 0) == 1.0 and mcnemar_exact(3, 3) == 1.0
+    assert mcnemar_exact(6, 0) == pytest.approx(2 / 64)
+    with pytest.raises(ValueError, match=">= 0"):
+        mcnemar_exact(-1, 2)
+
+
 def _records(successes: list[bool]) -> list[dict]:
     return [{"seed": i, "success": s, "return": float(s), "length": 100, "fell": False, "dropped": False,
              "unstable": False, "expert_failed": not s, "truncated": False, "qp_failures": 0,
@@ -139,6 +149,8 @@ def test_the_results_table_is_generated_from_evaluation_json(tmp_path):
     assert vs["difference"] == pytest.approx(0.23) and vs["p_value"] == pytest.approx(
         two_proportion_test(70, 100, 47, 100)[1])
     assert vs["intervals_overlap"] is False  # 38-57% against 60-78%
+    # the same seeds: scenes 47-69 won, none lost
+    assert (vs["rescued"], vs["lost"]) == (23, 0) and vs["mcnemar_p"] == pytest.approx(2 / 2**23)
     results = {"env_id": "G1LocoManip-Heavy-v0", "action_mode": "residual", "episodes": 100, "seed": 5000,
                "policies": {b["policy"]: b for b in blocks}}
     path = tmp_path / "eval.json"

@@ -122,6 +122,11 @@ def test_round_trip(residual, monkeypatch):
         np.testing.assert_allclose(infos["time_s"], 0.02 * np.arange(T + 1), atol=1e-9)
     meta = list(ds.storage.get_episode_metadata([0, 1]))
     assert [bool(m["success"]) for m in meta] == [False, False] and meta[0]["final_phase"] == phases[-1]
+    # the scenes, to filter by: each episode's own, as the env drew it from its seed
+    for m, seed in zip(meta, (SEED, SEED + 1), strict=True):
+        env.reset(seed=seed)
+        scene = env.unwrapped.scene_config
+        assert json.loads(m["scene"]) == _json(asdict(scene)) and m["object_mass_kg"] == scene.object_mass_kg
 
 
 def _json(value):

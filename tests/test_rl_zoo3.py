@@ -22,7 +22,7 @@ def test_the_zoo_file_is_the_training_recipe():
     assert h["policy"] == "MlpPolicy"
     assert h["n_steps"] == c.n_steps and h["n_epochs"] == c.n_epochs and h["gamma"] == c.gamma
     assert h["batch_size"] == DEFAULTS["ppo"]["batch_size"]
-    assert h["learning_rate"] == DEFAULTS["ppo"]["learning_rate"]
+    assert h["learning_rate"] == DEFAULTS["ppo"]["learning_rate"] and h["target_kl"] == c.target_kl
     assert float(h["ent_coef"]) == float(DEFAULTS["ppo"]["ent_coef"])
     kwargs = _policy_kwargs(h)
     assert kwargs["log_std_init"] == c.log_std_init

@@ -244,10 +244,10 @@ class Perturbation:
 NOMINAL_TASK = "G1LocoManip-v0"
 TASKS: dict[str, Perturbation] = {
     NOMINAL_TASK: Perturbation(),
-    # the object 2.4x heavier than the controllers' payload model believes
+    # a 1.2 kg object; the controllers believe the scene's mass (0.3-1.0 kg)
     "G1LocoManip-Heavy-v0": Perturbation(object_mass_kg=1.2),
     # 40 N x 0.1 s (4 N s) on the pelvis every 2.5 s while the object is held, each from a direction of its own
-    # (the carrying pushes of the push sweeps; 30 N x 0.2 s every 2 s felled the expert in 6 of 6 scenes)
+    # (the carrying pushes of the push sweeps; 30 N x 0.2 s every 2 s felled the expert in seeds 5001-5005)
     "G1LocoManip-Push-v0": Perturbation(push_n=40.0, push_s=0.1, push_every_s=2.5),
     # floor, table and object friction halved
     "G1LocoManip-Slippery-v0": Perturbation(friction_scale=0.5),

@@ -161,14 +161,17 @@ class BCPolicy:
     """A trained BC network with its observation statistics; :meth:`act_batch` maps observations to actions."""
 
     def __init__(self, net, obs_mean: NDArray[np.float32], obs_std: NDArray[np.float32], meta: dict[str, Any]):
+        import torch
+
         self.net, self.obs_mean, self.obs_std, self.meta = net, obs_mean, obs_std, meta
+        self._mean, self._std = torch.as_tensor(obs_mean), torch.as_tensor(obs_std)
 
     def raw(self, obs):
         """The network's output (torch) on raw observations (torch or numpy, (N, 88))."""
         import torch
 
         x = torch.as_tensor(np.asarray(obs, dtype=np.float32))
-        return self.net((x - torch.as_tensor(self.obs_mean)) / torch.as_tensor(self.obs_std))
+        return self.net((x - self._mean) / self._std)
 
     def act_batch(self, obs: NDArray[np.float32]) -> NDArray[np.float32]:
         """Actions (N, 7) in [-1, 1]: tanh of the first six outputs, the grasp output's sign as +-1."""

@@ -274,7 +274,7 @@ def resolve_policy(text: str) -> str:
         return text
     path = Path(text)
     for candidate in (path, path / "bc_policy.pt"):
-        if candidate.is_file() and candidate.suffix == ".pt":
+        if is_bc_policy(candidate):
             return str(candidate)
     for candidate in (path, path / "checkpoint"):
         if is_rllib_checkpoint(candidate):

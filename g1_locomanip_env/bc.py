@@ -33,7 +33,7 @@ from numpy.typing import NDArray
 from g1_locomanip_env.layers import TASK_ACTIONS
 from g1_locomanip_env.observation import OBS_LAYOUT
 
-__all__ = ["BC_FILE", "BC_FORMAT", "BCConfig", "BCPolicy", "find_dataset", "load_demos", "train_bc"]
+__all__ = ["BC_FILE", "BC_FORMAT", "BCConfig", "BCPolicy", "dagger_episode", "find_dataset", "load_demos", "train_bc"]
 
 BC_FILE = "bc_policy.pt"
 BC_FORMAT = "g1-locomanip-bc-1"
@@ -52,7 +52,7 @@ class BCConfig:
     out: Path
     dataset_id: str | None = None
     time_limit_minutes: float | None = 20.0
-    epochs: int = 200
+    epochs: int = 40
     hidden: tuple[int, ...] = (256, 256)
     batch_size: int = 1024
     learning_rate: float = 1e-3
@@ -63,12 +63,21 @@ class BCConfig:
     seed: int = 0
     #: the task the dataset must have been collected on (None: any)
     env_id: str | None = None
+    #: DAgger (Ross et al. 2011): after the fit on the demos, ``dagger_rounds`` times: run the policy for
+    #: ``dagger_episodes`` episodes (scene seeds from ``dagger_seed``), label every state it visits with the
+    #: expert's command there (the env's ``expert_action``), add them to the data and fit ``dagger_epochs`` more
+    dagger_rounds: int = 4
+    dagger_episodes: int = 20
+    dagger_epochs: int = 15
+    dagger_seed: int = 3_000_000
+    workers: int = 2
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "dataset", Path(self.dataset))
         object.__setattr__(self, "out", Path(self.out))
         object.__setattr__(self, "hidden", tuple(int(h) for h in self.hidden))
-        for name, low in (("epochs", 1), ("batch_size", 1), ("seed", 0)):
+        for name, low in (("epochs", 1), ("batch_size", 1), ("seed", 0), ("dagger_rounds", 0), ("dagger_episodes", 1),
+                          ("dagger_epochs", 1), ("dagger_seed", 0), ("workers", 1)):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < low:
                 raise ValueError(f"BCConfig.{name} (--{name.replace('_', '-')}) must be an integer >= {low}, "
@@ -140,7 +149,7 @@ def load_demos(dataset, *, successful_only: bool = True, max_episodes: int | Non
     if isinstance(env_config, str):
         env_config = json.loads(env_config)
     info = {"episodes": len(keep), "skipped": n - len(keep), "total_episodes": n,
-            "env_id": env_config.get("env_id")}
+            "env_id": env_config.get("env_id"), "env_config": env_config}
     return np.concatenate(obs), np.concatenate(act), np.concatenate(ep), info
 
 
@@ -225,40 +234,18 @@ def _loss(net_out, target):
     return cont + 0.1 * grasp, cont, grasp
 
 
-def train_bc(config: BCConfig, *, log=print) -> dict[str, Any]:
-    """Fit, keep the best epoch, write ``out/bc_policy.pt`` and ``out/summary.json``; returns the summary (data,
-    epochs, losses per epoch, wall time)."""
+def _fit(policy: BCPolicy, opt, data: tuple, epochs: int, config: BCConfig, g, t0: float, deadline: float | None,
+         log, round_: int) -> tuple[list[dict[str, float]], float, bool]:
+    """Up to ``epochs`` epochs of minibatch Adam on ``data`` (x, y, x_val, y_val); leaves the weights of the epoch
+    with the lowest validation loss (training loss without validation data) in ``policy.net``. Returns the rows of
+    the loss curve, the best loss and whether the deadline (``time.perf_counter()`` value) stopped it."""
     import torch
 
-    t0 = time.perf_counter()
-    torch.manual_seed(config.seed)
-    torch.set_num_threads(1)
-    dataset = find_dataset(config.dataset, config.dataset_id)
-    obs, act, ep, info = load_demos(dataset, successful_only=config.successful_only,
-                                    max_episodes=config.max_episodes)
-    if config.env_id is not None and info["env_id"] != config.env_id:
-        raise ValueError(f"--env {config.env_id}: the dataset was collected on {info['env_id']}")
-    rng = np.random.default_rng(config.seed)
-    n_ep = int(ep.max()) + 1
-    n_val = int(round(config.val_fraction * n_ep)) if n_ep > 1 else 0
-    val_eps = set(rng.permutation(n_ep)[:n_val].tolist())
-    is_val = np.isin(ep, list(val_eps))
-    train_obs, train_act = obs[~is_val], act[~is_val]
-    mean = train_obs.mean(axis=0)
-    std = np.maximum(train_obs.std(axis=0), 1e-3).astype(np.float32)  # constant features (e.g. a phase never seen)
-    net = _network(config.hidden)
-    policy = BCPolicy(net, mean.astype(np.float32), std,
-                      {"hidden": list(config.hidden), "action_mode": "task", "env_id": info["env_id"],
-                       "dataset": str(config.dataset)})
-    opt = torch.optim.Adam(net.parameters(), lr=config.learning_rate, weight_decay=config.weight_decay)
-    x = torch.as_tensor(train_obs)
-    y = torch.as_tensor(train_act)
-    xv, yv = torch.as_tensor(obs[is_val]), torch.as_tensor(act[is_val])
-    limit = None if config.time_limit_minutes is None else 60.0 * config.time_limit_minutes
-    curve: list[dict[str, float]] = []
-    best, best_state = math.inf, None
-    g = torch.Generator().manual_seed(config.seed)
-    for epoch in range(1, config.epochs + 1):
+    net = policy.net
+    x, y, xv, yv = data
+    rows: list[dict[str, float]] = []
+    best, best_state, stopped = math.inf, None, False
+    for epoch in range(1, epochs + 1):
         net.train()
         order = torch.randperm(len(x), generator=g)
         total = 0.0
@@ -272,27 +259,147 @@ def train_bc(config: BCConfig, *, log=print) -> dict[str, Any]:
         net.eval()
         with torch.no_grad():
             val = _loss(policy.raw(xv), yv) if len(xv) else None
-        row = {"epoch": epoch, "train_loss": total / len(x), "wall_time_s": time.perf_counter() - t0}
+        row = {"round": round_, "epoch": epoch, "train_loss": total / len(x), "wall_time_s": time.perf_counter() - t0}
         if val is not None:
             row.update(val_loss=float(val[0]), val_mse=float(val[1]), val_grasp_bce=float(val[2]))
-        curve.append(row)
+        rows.append(row)
         score = row.get("val_loss", row["train_loss"])
         if score < best:
             best, best_state = score, {k: v.clone() for k, v in net.state_dict().items()}
-        log(f"epoch {epoch:3d}  train {row['train_loss']:.5f}" +
+        log(f"round {round_} epoch {epoch:3d}  train {row['train_loss']:.5f}" +
             (f"  val {row['val_loss']:.5f} (mse {row['val_mse']:.5f})" if val is not None else "") +
             f"  {row['wall_time_s']:.0f} s")
-        if limit is not None and time.perf_counter() - t0 > limit:
-            log(f"time limit of {config.time_limit_minutes:g} min reached after epoch {epoch}")
+        if deadline is not None and time.perf_counter() > deadline:
+            stopped = True
             break
     net.load_state_dict(best_state)
     net.eval()
+    return rows, best, stopped
+
+
+# ---------------------------------------------------------------------------------------------------- DAgger
+_WORKER: dict[str, Any] = {}  # a rollout worker's policy and env, kept across its jobs
+
+
+def dagger_episode(job: dict[str, Any], report) -> dict[str, Any]:
+    """One DAgger episode (a :func:`g1_locomanip_env.parallel.run_parallel` job: ``policy`` file, ``env`` config
+    of the dataset, scene ``seed``): the policy acts; every state it visits is labelled with the expert's command
+    there. Stops where the episode ends or the expert's state machine (the task-mode monitor) gives up: past
+    FAILED its command is not a demonstration."""
+    import gymnasium as gym
+
+    key = json.dumps(job["env"], sort_keys=True)
+    if _WORKER.get("env_key") != key:
+        if "env" in _WORKER:
+            _WORKER["env"].close()
+        c = job["env"]
+        _WORKER.update(env_key=key, env=gym.make(c["env_id"], max_episode_steps=c["max_episode_steps"],
+                                                  **c["env_kwargs"]))
+    if _WORKER.get("policy_path") != job["policy"]:
+        _WORKER.update(policy_path=job["policy"], policy=BCPolicy.load(job["policy"]))
+    env, policy = _WORKER["env"], _WORKER["policy"]
+    obs, info = env.reset(seed=job["seed"])
+    label = env.unwrapped.expert_task_action()
+    observations, labels, done_steps = [], [], 0
+    while info.get("phase") != "FAILED":
+        observations.append(obs)
+        labels.append(label)
+        obs, _, terminated, truncated, info = env.step(policy.act_batch(obs[None])[0])
+        label = info["expert_action"]
+        done_steps += 1
+        if done_steps % 100 == 0:
+            report(100)
+        if terminated or truncated:
+            break
+    report(done_steps % 100)
+    return {"seed": job["seed"], "obs": np.asarray(observations, dtype=np.float32),
+            "labels": np.asarray(labels, dtype=np.float32), "success": bool(info.get("success", False)),
+            "length": done_steps, "final_phase": info.get("phase")}
+
+
+def train_bc(config: BCConfig, *, log=print) -> dict[str, Any]:
+    """Fit on the demos, then the DAgger rounds; write ``out/bc_policy.pt`` and ``out/summary.json``; returns the
+    summary (data, rounds, losses per epoch, wall time). The time limit counts everything (the DAgger rollouts
+    too): a fit stops at it and no round starts after it."""
+    import torch
+
+    from g1_locomanip_env.parallel import echo, run_parallel
+
+    t0 = time.perf_counter()
+    deadline = None if config.time_limit_minutes is None else t0 + 60.0 * config.time_limit_minutes
+    torch.manual_seed(config.seed)
+    torch.set_num_threads(1)
+    dataset = find_dataset(config.dataset, config.dataset_id)
+    obs, act, ep, info = load_demos(dataset, successful_only=config.successful_only,
+                                    max_episodes=config.max_episodes)
+    if config.env_id is not None and info["env_id"] != config.env_id:
+        raise ValueError(f"--env {config.env_id}: the dataset was collected on {info['env_id']}")
+    env_config = info.pop("env_config")
+    if config.dagger_rounds and not env_config:
+        raise ValueError("DAgger needs the dataset's env config (its metadata has none): pass --dagger-rounds 0")
+    rng = np.random.default_rng(config.seed)
+    n_ep = int(ep.max()) + 1
+    n_val = int(round(config.val_fraction * n_ep)) if n_ep > 1 else 0
+    val_eps = set(rng.permutation(n_ep)[:n_val].tolist())
+    is_val = np.isin(ep, list(val_eps))
+    train_obs, train_act = obs[~is_val], act[~is_val]
+    mean = train_obs.mean(axis=0)
+    std = np.maximum(train_obs.std(axis=0), 1e-3).astype(np.float32)  # constant features (e.g. a phase never seen)
+    net = _network(config.hidden)
+    policy = BCPolicy(net, mean.astype(np.float32), std,
+                      {"hidden": list(config.hidden), "action_mode": "task", "env_id": info["env_id"],
+                       "dataset": str(config.dataset)})
+    opt = torch.optim.Adam(net.parameters(), lr=config.learning_rate, weight_decay=config.weight_decay)
+    parts = {"x": [train_obs], "y": [train_act], "xv": [obs[is_val]], "yv": [act[is_val]]}
+
+    def data():
+        return tuple(torch.as_tensor(np.concatenate(parts[k])) for k in ("x", "y", "xv", "yv"))
+
+    g = torch.Generator().manual_seed(config.seed)
+    curve, best, stopped = _fit(policy, opt, data(), config.epochs, config, g, t0, deadline, log, 0)
+    rounds: list[dict[str, Any]] = []
+    for r in range(1, config.dagger_rounds + 1):
+        if stopped or (deadline is not None and time.perf_counter() > deadline):
+            stopped = True
+            break
+        path = config.out / "dagger" / f"policy_round{r - 1}.pt"
+        policy.save(path)
+        seeds = [config.dagger_seed + (r - 1) * config.dagger_episodes + k for k in range(config.dagger_episodes)]
+        jobs = [{"policy": str(path), "env": env_config, "seed": s} for s in seeds]
+
+        def done(job, result, n, r=r, total=config.dagger_episodes):
+            echo(f"  DAgger round {r} [{n:2d}/{total}] seed {result['seed']} "
+                 f"{'ok  ' if result['success'] else 'fail'} {result['length']:5d} steps, {result['final_phase']}")
+
+        t_roll = time.perf_counter()
+        results = run_parallel(dagger_episode, jobs, workers=config.workers, on_result=done, desc=f"DAgger {r}",
+                               unit="ep")
+        held_out = set(rng.permutation(len(results))[:int(round(config.val_fraction * len(results)))].tolist())
+        for k, res in enumerate(results):
+            if len(res["obs"]):
+                parts["xv" if k in held_out else "x"].append(res["obs"])
+                parts["yv" if k in held_out else "y"].append(res["labels"])
+        row = {"round": r, "episodes": len(results), "successes": sum(res["success"] for res in results),
+               "pairs": int(sum(len(res["obs"]) for res in results)), "seeds": seeds,
+               "final_phases": {p: sum(res["final_phase"] == p for res in results)
+                                for p in sorted({res["final_phase"] for res in results})},
+               "rollout_wall_time_s": time.perf_counter() - t_roll}
+        log(f"DAgger round {r}: the policy of round {r - 1} succeeded in {row['successes']}/{row['episodes']}; "
+            f"{row['pairs']} labelled states added ({sum(map(len, parts['x'])) + sum(map(len, parts['xv']))} in all)")
+        rows, best, stopped = _fit(policy, opt, data(), config.dagger_epochs, config, g, t0, deadline, log, r)
+        curve += rows
+        rounds.append(row)
+    if stopped:
+        log(f"time limit of {config.time_limit_minutes:g} min reached")
     path = config.out / BC_FILE
     policy.save(path)
+    x, _, xv, _ = data()
     summary = {"policy": str(path), "config": {k: (str(v) if isinstance(v, Path) else v)
                                                for k, v in asdict(config).items()},
                "data": {**info, "pairs": len(obs), "train_pairs": int(len(x)), "val_pairs": int(len(xv)),
-                        "val_episodes": n_val},
+                        "val_episodes": n_val, "dagger_episodes": sum(row["episodes"] for row in rounds),
+                        "expert_labelled_episodes": info["total_episodes"] + sum(row["episodes"] for row in rounds)},
+               "dagger": rounds, "stopped_by_time_limit": stopped,
                "epochs": len(curve), "best_loss": best, "curve": curve, "wall_time_s": time.perf_counter() - t0}
     (config.out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     return summary

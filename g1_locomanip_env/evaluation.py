@@ -14,6 +14,7 @@ the number of workers does not change it.
 
 from __future__ import annotations
 
+import json
 import textwrap
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import asdict, dataclass, field
@@ -46,6 +47,7 @@ __all__ = [
     "format_episode",
     "format_table",
     "markdown_table",
+    "merge_results",
     "plot_success",
     "plot_title",
     "summarize",
@@ -262,6 +264,35 @@ def add_comparisons(blocks: list[dict[str, Any]], reference: str = REFERENCE_POL
     for b in blocks:
         if ref is not None and b is not ref:
             b["vs_reference"] = compare(b, ref)
+
+
+#: what makes two evaluation JSONs runs of the same episodes: every policy met the same scenes in the same env
+SAME_EPISODES_KEYS = ("env_id", "action_mode", "episodes", "seed", "seeds", "perturbation", "residual_scales", "layout",
+                      "max_steps")
+
+
+def merge_results(results: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Evaluation JSONs of the same episodes (equal :data:`SAME_EPISODES_KEYS`) joined into one each, in first-seen
+    order: a policy evaluated on its own later (``evaluate.py --policy MODEL``) meets the expert of an earlier run
+    on the same scenes (an episode is a function of the policy, the seed and the config). ``ValueError`` for a policy
+    present twice in one group."""
+    groups: dict[str, dict[str, Any]] = {}
+    for r in results:
+        key = json.dumps({k: r.get(k) for k in SAME_EPISODES_KEYS}, sort_keys=True)
+        if key not in groups:
+            groups[key] = {**r, "policies": dict(r["policies"])}
+            continue
+        merged = groups[key]
+        for name, block in r["policies"].items():
+            if name in merged["policies"]:
+                raise ValueError(f"policy {name!r} is in two evaluations of the same episodes "
+                                 f"({r.get('env_id')}, {r.get('episodes')} scenes from seed {r.get('seed')})")
+            merged["policies"][name] = block
+        merged["wall_time_s"] = merged.get("wall_time_s", 0.0) + r.get("wall_time_s", 0.0)
+    for merged in groups.values():  # the reference first, as evaluate.py puts it
+        blocks = merged["policies"]
+        merged["policies"] = {k: blocks[k] for k in sorted(blocks, key=lambda k: k != REFERENCE_POLICY)}
+    return list(groups.values())
 
 
 def _policy_name(label: str) -> str:

@@ -34,6 +34,7 @@ __all__ = [
     "ACTION_HEADS",
     "ALGOS",
     "DEFAULTS",
+    "SDE_FEATURE_NORM",
     "START_METHODS",
     "TrainConfig",
     "final_eval",
@@ -46,8 +47,8 @@ ALGOS = ("ppo", "sac")
 ACTION_HEADS = ("zero", "ortho")
 #: per algorithm, where they differ: what a field left at None means
 DEFAULTS: dict[str, dict[str, Any]] = {
-    "ppo": {"batch_size": 256, "learning_rate": 1e-4, "ent_coef": "0.0"},
-    "sac": {"batch_size": 256, "learning_rate": 3e-4, "ent_coef": "auto_0.01"},
+    "ppo": {"batch_size": 256, "learning_rate": 2e-4, "ent_coef": "0.0", "use_sde": True},
+    "sac": {"batch_size": 256, "learning_rate": 3e-4, "ent_coef": "auto_0.01", "use_sde": False},
 }
 
 
@@ -65,11 +66,11 @@ def _bad(name: str, allowed: str, value: Any) -> ValueError:
 class TrainConfig:
     """A training run; one field per flag of ``scripts/train_residual.py`` (its ``--help`` explains them).
 
-    ``batch_size``, ``learning_rate`` and ``ent_coef`` left at None take the algorithm's :data:`DEFAULTS`, ``out``
-    ``out/residual_<algo>`` (:meth:`resolved`); ``time_limit_minutes`` None: no wall-clock limit;
-    ``eval_max_steps`` None: the env's 3000-step limit; ``target_kl`` 0: no limit; ``eval_episodes`` 0: no
-    evaluation; ``eval_freq`` 0: only the final one; ``checkpoint_freq`` 0: no checkpoints. Errors name the field
-    and its flag.
+    ``batch_size``, ``learning_rate``, ``ent_coef`` and ``use_sde`` left at None take the algorithm's
+    :data:`DEFAULTS`, ``out`` ``out/residual_<algo>`` (:meth:`resolved`); ``time_limit_minutes`` None: no
+    wall-clock limit; ``eval_max_steps`` None: the env's 3000-step limit; ``target_kl`` 0: no limit;
+    ``eval_episodes`` 0: no evaluation; ``eval_freq`` 0: only the final one; ``checkpoint_freq`` 0: no checkpoints.
+    Errors name the field and its flag.
     """
 
     algo: str = "ppo"
@@ -84,12 +85,17 @@ class TrainConfig:
     batch_size: int | None = None
     n_epochs: int = 10
     learning_rate: float | None = None
-    gamma: float = 0.99
+    gamma: float = 0.999
     log_std_init: float = -4.0
     #: the hand residual's own initial log-std (None: ``log_std_init``): exploration where the perturbations are met
-    hand_log_std_init: float | None = -2.5
+    hand_log_std_init: float | None = -2.0
+    #: PPO: generalised state-dependent exploration (Raffin et al. 2022): the noise is a linear function of the
+    #: policy's last features whose weights are drawn every ``sde_sample_freq`` steps, so it is held for that long
+    #: and passes the governor's low-pass filters (white noise is averaged away by them)
+    use_sde: bool | None = None
+    sde_sample_freq: int = 100
     action_head: str = "zero"
-    target_kl: float = 0.05
+    target_kl: float = 0.15
     ent_coef: float | str | None = None
     net_arch: tuple[int, ...] = (64, 64)
     buffer_size: int = 200_000
@@ -116,10 +122,14 @@ class TrainConfig:
             raise _bad("start_method", f"one of {list(START_METHODS)}", self.start_method)
         for name, low in (("total_timesteps", 1), ("n_envs", 1), ("n_steps", 1), ("n_epochs", 1),
                           ("buffer_size", 1), ("critic_warmup_steps", 0), ("eval_freq", 0), ("eval_episodes", 0),
-                          ("eval_seed", 0), ("checkpoint_freq", 0), ("seed", 0)):
+                          ("eval_seed", 0), ("checkpoint_freq", 0), ("seed", 0), ("sde_sample_freq", 1)):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < low:
                 raise _bad(name, f"an integer >= {low}", value)
+        if self.use_sde is not None and not isinstance(self.use_sde, bool):
+            raise _bad("use_sde", "True, False or None", self.use_sde)
+        if self.use_sde and self.algo != "ppo":
+            raise ValueError(f"--use-sde (use_sde) is implemented for ppo only, got --algo {self.algo}")
         if isinstance(self.verbose, bool) or not isinstance(self.verbose, int):
             raise _bad("verbose", "an integer", self.verbose)
         if self.eval_max_steps is not None and (not isinstance(self.eval_max_steps, int) or self.eval_max_steps < 1):
@@ -178,6 +188,7 @@ class TrainConfig:
             batch_size=self.batch_size if self.batch_size is not None else d["batch_size"],
             learning_rate=self.learning_rate if self.learning_rate is not None else d["learning_rate"],
             ent_coef=self._ent_coef(),
+            use_sde=self.use_sde if self.use_sde is not None else d["use_sde"],
         )
 
 
@@ -311,12 +322,20 @@ def plot_curve(curve: list[dict[str, Any]], evaluations: list[dict[str, Any]], p
     plt.close(fig)
 
 
+#: gSDE: the norm of the initial (64, 64) tanh policy's last features on this task's normalised observations, median
+#: over the first 400 steps of ``G1LocoManip-Heavy-v0`` (5th-95th percentile 3.1-5.6). An action's noise std is
+#: that norm times the std of its noise weights, so the weights start at ``exp(log_std_init) / SDE_FEATURE_NORM``
+#: and ``log_std_init`` keeps meaning the initial action std.
+SDE_FEATURE_NORM = 5.0
+
+
 def init_action_head(model: Any, algo: str, log_std_init: float, head: str,
                      hand_log_std_init: float | None = None) -> None:
     """The initial residual near zero (``scripts/train_residual.py``'s docstring): ``head`` ``"zero"`` zeroes the
     action mean layer (the initial deterministic policy is the expert exactly), ``"ortho"`` keeps (PPO) or sets
-    (SAC) stable-baselines3's orthogonal init with gain 0.01; the log-std starts at ``log_std_init``, on the three
-    hand channels at ``hand_log_std_init`` (None: the same)."""
+    (SAC) stable-baselines3's orthogonal init with gain 0.01; the action noise std starts at ``exp(log_std_init)``,
+    on the three hand channels at ``exp(hand_log_std_init)`` (None: the same); with gSDE (PPO ``use_sde``) the
+    log-std is a (features, actions) matrix whose columns start ``log(SDE_FEATURE_NORM)`` lower."""
     import torch
 
     zero = head == "zero"
@@ -327,9 +346,11 @@ def init_action_head(model: Any, algo: str, log_std_init: float, head: str,
             if zero:
                 action_net.weight.zero_()
                 action_net.bias.zero_()
-            model.policy.log_std.fill_(log_std_init)
+            log_std = model.policy.log_std  # (actions,) or, with gSDE, (features, actions)
+            shift = math.log(SDE_FEATURE_NORM) if log_std.dim() == 2 else 0.0
+            log_std.fill_(log_std_init - shift)
             if hand_log_std_init is not None:
-                model.policy.log_std[hand] = hand_log_std_init
+                log_std[..., hand] = hand_log_std_init - shift
         else:
             actor = model.actor
             if zero:
@@ -405,6 +426,7 @@ def train(config: TrainConfig, *, started_at: float | None = None) -> dict[str, 
         hyper = dict(n_steps=c.n_steps, batch_size=c.batch_size, n_epochs=c.n_epochs, learning_rate=c.learning_rate,
                      gamma=c.gamma, gae_lambda=0.95, clip_range=0.2, ent_coef=c.ent_coef, vf_coef=0.5,
                      max_grad_norm=0.5, target_kl=c.target_kl if c.target_kl > 0 else None,
+                     use_sde=c.use_sde, sde_sample_freq=c.sde_sample_freq if c.use_sde else -1,
                      policy_kwargs=dict(net_arch=dict(pi=net, vf=net), log_std_init=c.log_std_init,
                                         ortho_init=True, activation_fn=torch.nn.Tanh))
         model = PPO("MlpPolicy", venv, seed=c.seed, device="cpu", verbose=c.verbose, **hyper)
@@ -472,6 +494,7 @@ def train(config: TrainConfig, *, started_at: float | None = None) -> dict[str, 
         "steps_per_s": model.num_timesteps / train_wall if train_wall > 0 else math.nan,
         "hyperparameters": {k: v for k, v in hyper.items() if k != "policy_kwargs"}
         | {"net_arch": net, "log_std_init": c.log_std_init, "hand_log_std_init": c.hand_log_std_init,
+           "sde_feature_norm": SDE_FEATURE_NORM if c.use_sde else None,
            "action_head": c.action_head,
            "critic_warmup_steps": c.critic_warmup_steps},
         "actor_released_at": warmup.released_at,

@@ -1,6 +1,8 @@
 """The benchmark's results table and plot from evaluation JSONs (``scripts/evaluate.py --json``, one per task or
 run): a markdown row per policy with its success, 95% Wilson interval, the difference to the expert of the same run
 and the two-proportion test's p-value; a bar chart of the success rates with their intervals, grouped by task.
+JSONs of the same episodes (the same task, mode, seeds and config) are joined first, so a policy evaluated on its
+own (``evaluate.py --policy MODEL``) is compared with the expert of an earlier run on those scenes.
 
     python scripts/evaluate.py --env G1LocoManip-Heavy-v0 --policy expert runs/heavy/model.zip --episodes 100 \\
         --seed 5000 --workers 2 --json out/eval_heavy.json
@@ -16,7 +18,7 @@ import json
 import sys
 from pathlib import Path
 
-from g1_locomanip_env.evaluation import add_comparisons, markdown_table
+from g1_locomanip_env.evaluation import add_comparisons, markdown_table, merge_results
 
 
 def plot(results: list[dict], path: Path) -> None:
@@ -55,15 +57,20 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--markdown", type=Path, default=None, help="write the table here (default: print it)")
     parser.add_argument("--plot", type=Path, default=None, help="bar chart (PNG)")
     args = parser.parse_args(argv)
-    results = []
+    loaded = []
     for path in args.results:
         try:
             r = json.loads(path.read_text())
-            blocks = list(r["policies"].values())
-        except (OSError, json.JSONDecodeError, KeyError, AttributeError) as exc:
+            r["policies"].values()
+        except (OSError, json.JSONDecodeError, KeyError, AttributeError, TypeError) as exc:
             parser.error(f"{path}: not an evaluation JSON of scripts/evaluate.py ({exc})")
-        add_comparisons(blocks)  # (JSONs written before the comparisons were recorded)
-        results.append(r)
+        loaded.append(r)
+    try:
+        results = merge_results(loaded)
+    except ValueError as exc:
+        parser.error(str(exc))
+    for r in results:
+        add_comparisons(list(r["policies"].values()))
     table = markdown_table(results)
     if args.markdown is not None:
         args.markdown.parent.mkdir(parents=True, exist_ok=True)

@@ -6,7 +6,13 @@ action, fitted to a Minari dataset of ``scripts/collect_demos.py --action-mode t
     python scripts/evaluate.py --action-mode task --policy expert out/bc/bc_policy.pt --episodes 50 --seed 500
 
 Trains on the dataset's successful episodes (``--all-episodes``: every one), a tenth of them held out for the
-validation loss (the weights kept are the best epoch's), until ``--epochs`` or the time limit, on one CPU thread.
+validation loss (the weights kept are the best epoch's), for ``--epochs``, on one CPU thread. Then DAgger (Ross,
+Gordon and Bagnell 2011): ``--dagger-rounds`` times the policy runs ``--dagger-episodes`` episodes (on
+``--workers`` processes), every state it visits is labelled with the scripted expert's command there (the env's
+``expert_action``: the state machine observes the task-mode episode), the states join the data and the fit goes
+on for ``--dagger-epochs``. Plain cloning drifts off the demonstrated states and fails (0/50: the hand stops short
+of the grasp, README); DAgger's labels are on the states the policy itself reaches. Everything, rollouts included,
+stops at ``--time-limit-minutes``.
 Writes ``OUT/bc_policy.pt``, ``OUT/summary.json`` (data, config, the loss per epoch) and ``OUT/loss.png``. The
 library behind it is ``g1_locomanip_env.bc`` (its docstring: the losses, the file's contents).
 """
@@ -72,6 +78,19 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--env", default=None, metavar="ID",
                         help="the task the dataset must have been collected on (default: any; evaluate with "
                              "scripts/evaluate.py --env ID)")
+    dg = parser.add_argument_group("DAgger (after the fit on the demos; --dagger-rounds 0: plain behaviour cloning)")
+    dg.add_argument("--dagger-rounds", type=non_negative_int("--dagger-rounds"), default=d.dagger_rounds,
+                    help=f"rounds of running the policy and labelling its states with the expert's command "
+                         f"(default {d.dagger_rounds})")
+    dg.add_argument("--dagger-episodes", type=positive_int("--dagger-episodes"), default=d.dagger_episodes,
+                    help=f"episodes per round (default {d.dagger_episodes})")
+    dg.add_argument("--dagger-epochs", type=positive_int("--dagger-epochs"), default=d.dagger_epochs,
+                    help=f"epochs of fitting after each round (default {d.dagger_epochs})")
+    dg.add_argument("--dagger-seed", type=non_negative_int("--dagger-seed"), default=d.dagger_seed,
+                    help=f"scene seeds of the rounds: DAGGER_SEED, +1, ... (default {d.dagger_seed}; keep them "
+                         "apart from the demos' and the evaluation's)")
+    dg.add_argument("--workers", type=positive_int("--workers"), default=d.workers,
+                    help=f"processes for the DAgger episodes (default {d.workers})")
     parser.add_argument("--json", type=Path, default=None, help="also write the summary here")
     args = parser.parse_args(argv)
     try:
@@ -79,13 +98,16 @@ def main(argv: list[str] | None = None) -> int:
                           time_limit_minutes=args.time_limit_minutes, epochs=args.epochs, hidden=tuple(args.hidden),
                           batch_size=args.batch_size, learning_rate=args.learning_rate,
                           successful_only=not args.all_episodes, max_episodes=args.max_episodes, seed=args.seed,
-                          env_id=args.env)
+                          env_id=args.env, dagger_rounds=args.dagger_rounds, dagger_episodes=args.dagger_episodes,
+                          dagger_epochs=args.dagger_epochs, dagger_seed=args.dagger_seed, workers=args.workers)
         summary = train_bc(config)
     except ValueError as exc:
         parser.error(str(exc))
     plot_loss(summary, args.out / "loss.png")
     data = summary["data"]
-    print(f"trained on {data['episodes']} episodes ({data['pairs']} pairs; {data['skipped']} skipped), "
+    dagger = "".join(f"; DAgger round {r['round']}: {r['successes']}/{r['episodes']} successes, {r['pairs']} states"
+                     for r in summary["dagger"])
+    print(f"trained on {data['episodes']} episodes ({data['pairs']} pairs; {data['skipped']} skipped){dagger}; "
           f"{summary['epochs']} epochs in {summary['wall_time_s']:.0f} s; best loss {summary['best_loss']:.5f}; "
           f"wrote {summary['policy']}, {args.out / 'summary.json'}, {args.out / 'loss.png'}")
     if args.json is not None:

@@ -15,9 +15,15 @@ expert bit for bit, and its gradient is not zero, so it learns); stable-baseline
 (``--action-head ortho``) gives residuals up to ~0.03 that already make the robot fall on seeds 1 and 2. The
 exploration noise starts small, ``--log-std-init -4`` (std 0.018): white residual noise of std 0.02 on all nine
 actions succeeds on seed 1, std 0.05 makes the robot fall on seeds 1 and 2 (its hand meets the box at the end of
-the walk to the table), except on the three hand channels, ``--hand-log-std-init -2.5`` (std 0.08, 4 mm of hand
+the walk to the table), except on the three hand channels, ``--hand-log-std-init -2`` (std 0.135, 7 mm of hand
 target): the perturbed tasks are lost at the hand (a heavier box sags out of the lift, a placement lands just
-outside its tolerance), and a hand residual of 5 cm rescued a 1.5 kg lift. The std is learned. For the first
+outside its tolerance), and a constant hand residual of +0.6 (3 cm up) during the lift alone rescued each of the
+heavy task's scenes 5000-5004. The noise is state-dependent (gSDE, ``--use-sde``, Raffin et al. 2022): a linear
+function of the policy's last features whose weights are drawn anew every ``--sde-sample-freq`` 50 steps (1 s), so
+each draw is a residual held for a second, which passes the governor's filters (time constant 0.15 s on the hand):
+white noise comes out of the hand filter at 0.19 of its std, noise held for 1 s at 0.86 (measured), and the
+previous recipe (white noise, hand std 0.08) moved the heavy task only from 37 to 45/100 in 30 minutes. The std
+is learned. For the first
 ``--critic-warmup-steps`` (16,384: eight rollouts) the actor is frozen and only the critic learns, so the first
 policy updates follow advantages of a critic trained on the expert's own returns (Silver et al.'s burn-in).
 Observations and rewards are normalised (``VecNormalize``). PPO: 1024 steps per env and rollout (two envs: about
@@ -89,18 +95,24 @@ def main(argv: list[str] | None = None) -> int:
     hp.add_argument("--n-epochs", type=positive_int("--n-epochs"), default=d.n_epochs,
                     help="PPO: epochs per rollout (default 10)")
     hp.add_argument("--learning-rate", type=positive_float("--learning-rate"), default=d.learning_rate,
-                    help="default PPO 1e-4, SAC 3e-4")
+                    help="default PPO 2e-4, SAC 3e-4")
     hp.add_argument("--gamma", type=positive_float("--gamma"), default=d.gamma,
-                    help="discount, in (0, 1] (default 0.99; also VecNormalize's)")
+                    help="discount, in (0, 1] (default 0.999: a 20 s horizon at 50 Hz; also VecNormalize's)")
     hp.add_argument("--log-std-init", type=finite_float("--log-std-init"), default=d.log_std_init,
                     help="initial log std of the actions (default -4)")
     hp.add_argument("--hand-log-std-init", type=finite_float("--hand-log-std-init"), default=d.hand_log_std_init,
                     help=f"initial log-std of the three hand channels (default {d.hand_log_std_init})")
+    hp.add_argument("--use-sde", action=argparse.BooleanOptionalAction, default=d.use_sde,
+                    help="PPO: state-dependent exploration, noise held for --sde-sample-freq steps (default on; "
+                         "SAC: off, not implemented)")
+    hp.add_argument("--sde-sample-freq", type=positive_int("--sde-sample-freq"), default=d.sde_sample_freq,
+                    help=f"PPO with --use-sde: draw new noise weights every N steps (default {d.sde_sample_freq}: "
+                         f"{d.sde_sample_freq / 50:g} s)")
     hp.add_argument("--action-head", choices=ACTION_HEADS, default=d.action_head,
                     help="initial action mean layer: zero (the initial deterministic policy is the expert exactly; "
                          "default) or stable-baselines3's orthogonal init with gain 0.01")
     hp.add_argument("--target-kl", type=non_negative_float("--target-kl"), default=d.target_kl,
-                    help="PPO: stop a rollout's epochs past this KL (default 0.05; 0: no limit)")
+                    help="PPO: stop a rollout's epochs past 1.5 x this KL (default 0.15; 0: no limit)")
     hp.add_argument("--ent-coef", default=d.ent_coef,
                     help="entropy coefficient, >= 0 (SAC also auto or auto_INIT; default PPO 0, SAC auto_0.01)")
     hp.add_argument("--net-arch", type=positive_int("--net-arch"), nargs="+", default=list(d.net_arch),
@@ -131,7 +143,8 @@ def main(argv: list[str] | None = None) -> int:
             algo=args.algo, total_timesteps=args.total_timesteps, time_limit_minutes=args.time_limit_minutes,
             n_envs=args.n_envs, seed=args.seed, out=args.out, start_method=args.start_method, n_steps=args.n_steps,
             batch_size=args.batch_size, n_epochs=args.n_epochs, learning_rate=args.learning_rate, gamma=args.gamma,
-            log_std_init=args.log_std_init, hand_log_std_init=args.hand_log_std_init,
+            log_std_init=args.log_std_init, hand_log_std_init=args.hand_log_std_init, use_sde=args.use_sde,
+            sde_sample_freq=args.sde_sample_freq,
             action_head=args.action_head, target_kl=args.target_kl,
             ent_coef=args.ent_coef, net_arch=tuple(args.net_arch), buffer_size=args.buffer_size,
             critic_warmup_steps=args.critic_warmup_steps,

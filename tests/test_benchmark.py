@@ -14,10 +14,10 @@ import numpy as np
 import pytest
 
 from g1_locomanip_env import TASKS, Perturbation
-from g1_locomanip_env.bc import BC_FILE, BCConfig, BCPolicy, find_dataset, load_demos, train_bc
+from g1_locomanip_env.bc import BC_FILE, BCConfig, BCPolicy, dagger_episode, find_dataset, load_demos, train_bc
 from g1_locomanip_env.cli import PERTURB_PRESETS, add_env_arg, add_perturbation_args, perturbation_from_args
-from g1_locomanip_env.demos import CollectRequest, collect
-from g1_locomanip_env.evaluation import EvalConfig, add_comparisons, compare, markdown_table, summarize
+from g1_locomanip_env.demos import CollectRequest, collect, env_config
+from g1_locomanip_env.evaluation import EvalConfig, add_comparisons, compare, markdown_table, merge_results, summarize
 from g1_locomanip_env.policies import PolicySpec, make_policy, policy_spec, resolve_policy
 from g1_locomanip_env.rl import make_env
 from g1_locomanip_env.rollout import rollout
@@ -165,6 +165,19 @@ def test_the_results_table_is_generated_from_evaluation_json(tmp_path):
                          capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
     assert (tmp_path / "t.md").read_text() == table and (tmp_path / "t.png").stat().st_size > 0
+    # the policy evaluated on its own later, the expert's run before: joined, they give the same table
+    expert_only = {**results, "policies": {"expert": blocks[0]}}
+    policy_only = {**results, "policies": {blocks[1]["policy"]: {k: v for k, v in blocks[1].items()
+                                                                 if k != "vs_reference"}}}
+    for name, r in (("p.json", policy_only), ("e.json", expert_only)):
+        (tmp_path / name).write_text(json.dumps(r))
+    out = subprocess.run([sys.executable, str(ROOT / "scripts" / "benchmark_report.py"), str(tmp_path / "p.json"),
+                          str(tmp_path / "e.json")], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout == table
+    assert merge_results([expert_only, {**policy_only, "seed": 6000}])[1]["seed"] == 6000  # other scenes: apart
+    with pytest.raises(ValueError, match="in two evaluations of the same episodes"):
+        merge_results([expert_only, expert_only])
 
 
 # ---------------------------------------------------------------------------------------------------- BC
@@ -180,7 +193,7 @@ def test_bc_round_trip_on_a_tiny_dataset(tiny_task_dataset, tmp_path):
     with pytest.raises(ValueError, match="no successful episode"):  # 30-step episodes are not successes
         train_bc(BCConfig(dataset=tiny_task_dataset, out=tmp_path, epochs=1))
     summary = train_bc(BCConfig(dataset=tiny_task_dataset, out=tmp_path, epochs=3, successful_only=False,
-                                hidden=(32,), val_fraction=0.5), log=lambda _: None)
+                                hidden=(32,), val_fraction=0.5, dagger_rounds=0), log=lambda _: None)
     assert summary["data"]["episodes"] == 2 and summary["data"]["pairs"] == 60 and summary["epochs"] == 3
     assert summary["data"]["val_episodes"] == 1 and summary["data"]["env_id"] == "G1LocoManip-v0"
     assert json.loads((tmp_path / "summary.json").read_text())["best_loss"] == summary["best_loss"]
@@ -201,6 +214,28 @@ def test_bc_round_trip_on_a_tiny_dataset(tiny_task_dataset, tmp_path):
     np.testing.assert_allclose(run.trajectory.actions, policy.act_batch(run.trajectory.observations[:-1]), atol=1e-6)
     with pytest.raises(ValueError, match="pass --action-mode task"):
         policy_spec(str(tmp_path), action_mode="residual")
+
+
+def test_dagger_labels_the_policys_own_states_with_the_experts_command(tiny_task_dataset, tmp_path):
+    """A DAgger round adds the states the policy visits, each labelled with the expert's command at that state
+    (replayed here step by step), and the fit goes on over demos and those states."""
+    summary = train_bc(BCConfig(dataset=tiny_task_dataset, out=tmp_path, epochs=2, successful_only=False,
+                                hidden=(32,), val_fraction=0.0, dagger_rounds=1, dagger_episodes=2, dagger_epochs=2,
+                                dagger_seed=7, workers=1), log=lambda _: None)
+    (row,) = summary["dagger"]
+    assert row["seeds"] == [7, 8] and row["episodes"] == 2 and row["pairs"] == 60  # two 30-step episodes
+    assert summary["data"]["train_pairs"] == 60 + 60 and summary["epochs"] == 4
+    assert summary["data"]["expert_labelled_episodes"] == 2 + 2
+    round0 = tmp_path / "dagger" / "policy_round0.pt"
+    result = dagger_episode({"policy": str(round0), "env": env_config("task", True, 30), "seed": 7}, lambda n: None)
+    policy = BCPolicy.load(round0)
+    env = gym.make("G1LocoManip-v0", action_mode="task", randomize_scene=False, max_episode_steps=30)
+    obs, _ = env.reset(seed=7)
+    for t in range(30):
+        np.testing.assert_array_equal(result["obs"][t], obs)
+        np.testing.assert_array_equal(result["labels"][t], env.unwrapped.expert_task_action())
+        obs, *_ = env.step(policy.act_batch(obs[None])[0])
+    env.close()
 
 
 def test_bc_errors_name_the_problem(tiny_task_dataset, tmp_path):
@@ -224,7 +259,8 @@ def test_bc_errors_name_the_problem(tiny_task_dataset, tmp_path):
 
 def test_train_bc_and_evaluate_scripts(tiny_task_dataset, tmp_path):
     out = subprocess.run([sys.executable, str(ROOT / "scripts" / "train_bc.py"), "--dataset", str(tiny_task_dataset),
-                          "--out", str(tmp_path / "bc"), "--epochs", "2", "--all-episodes", "--hidden", "16"],
+                          "--out", str(tmp_path / "bc"), "--epochs", "2", "--all-episodes", "--hidden", "16",
+                          "--dagger-rounds", "1", "--dagger-episodes", "1", "--dagger-epochs", "1", "--workers", "1"],
                          capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr
     assert (tmp_path / "bc" / BC_FILE).is_file() and (tmp_path / "bc" / "loss.png").is_file()

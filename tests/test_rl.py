@@ -17,7 +17,7 @@ from g1_locomanip_env.evaluation import EvalConfig, episode_record, evaluate, fo
 from g1_locomanip_env.policies import PolicySpec, detect_algo, make_policy, policy_spec, vecnormalize_for
 from g1_locomanip_env.rl import TRAIN_SEED_LOW, make_env
 from g1_locomanip_env.rollout import rollout
-from g1_locomanip_env.training import TrainConfig, train
+from g1_locomanip_env.training import SDE_FEATURE_NORM, TrainConfig, train
 
 ROOT = Path(__file__).resolve().parents[1]
 BLOCK_KEYS = {"policy", "episodes", "successes", "success_rate", "success_ci95", "falls", "drops", "mean_return",
@@ -46,7 +46,7 @@ def test_train_writes_model_statistics_checkpoints_and_summary(trained):
     summary = json.loads((trained / "summary.json").read_text())
     assert summary["algo"] == "ppo" and summary["timesteps"] == 128 and summary["stopped_by"] == "total_timesteps"
     assert summary["wall_time_s"] > 0 and summary["hyperparameters"]["log_std_init"] == -4.0
-    assert summary["hyperparameters"]["learning_rate"] == 1e-4 and summary["hyperparameters"]["ent_coef"] == 0.0
+    assert summary["hyperparameters"]["learning_rate"] == 2e-4 and summary["hyperparameters"]["ent_coef"] == 0.0
     assert [e["timesteps"] for e in summary["evaluations"]] == [64, 128]
     final = summary["final_eval"]
     assert final["episodes"] == 1 and final["mean_episode_length"] == 20 and final["success_rate"] == 0.0
@@ -169,6 +169,8 @@ def test_evaluate_script_json_and_table(tmp_path):
     ({"ent_coef": "auto"}, "--ent-coef (ent_coef) must be a number >= 0"),
     ({"gamma": 1.5}, "--gamma (gamma) must be in"),
     ({"eval_episodes": -1}, "--eval-episodes (eval_episodes) must be an integer >= 0"),
+    ({"algo": "sac", "use_sde": True}, "--use-sde (use_sde) is implemented for ppo only"),
+    ({"sde_sample_freq": 0}, "--sde-sample-freq (sde_sample_freq) must be an integer >= 1"),
 ])
 def test_a_bad_training_config_is_a_clear_error(overrides, message, tmp_path):
     with pytest.raises(ValueError, match=message.replace("(", r"\(").replace(")", r"\)")):
@@ -185,14 +187,23 @@ def test_the_policy_starts_as_the_expert_and_the_actor_waits_for_the_critic(trai
     summary = json.loads((trained / "summary.json").read_text())
     assert summary["hyperparameters"]["critic_warmup_steps"] == 16_384 and summary["actor_released_at"] is None
     assert not model.policy.action_net.weight.any() and not model.policy.action_net.bias.any()
+    # gSDE: the noise weights' log-std is a (features, actions) matrix, SDE_FEATURE_NORM below the action's
     log_std = model.policy.log_std.detach().numpy()
-    assert np.all(log_std[:3] == -2.5) and np.all(log_std[3:] == -4.0)  # the hand channels explore more
+    shift = np.log(SDE_FEATURE_NORM)
+    assert log_std.shape == (64, 9) and summary["hyperparameters"]["use_sde"] is True
+    assert np.allclose(log_std[:, :3], -2.0 - shift) and np.allclose(log_std[:, 3:], -4.0 - shift)
     policy = make_policy(policy_spec(str(trained)))
+    with open(trained / "vecnormalize.pkl", "rb") as f:
+        vn = pickle.load(f)
     env = make_env("residual", seeds="consecutive", max_episode_steps=4, monitor=False)()
     obs, _ = env.reset(seed=3)
     for _ in range(4):
         action = policy.act(obs, {})
         assert action.shape == (9,) and not action.any()
+        # the calibration: on the task's observations the action noise's std is near exp(log_std_init)
+        dist = model.policy.get_distribution(model.policy.obs_to_tensor(vn.normalize_obs(obs))[0])
+        ratio = dist.distribution.stddev.detach().numpy()[0] / np.exp([-2.0] * 3 + [-4.0] * 6)
+        assert np.all((0.5 < ratio) & (ratio < 1.5)), ratio
         obs, *_ = env.step(action)
     env.close()
     # the training curve: one row per finished episode (none in 128 steps) and the plot
@@ -209,6 +220,22 @@ def test_the_actor_moves_once_the_warmup_is_over(tmp_path):
     assert summary["actor_released_at"] == 32
     model = PPO.load(tmp_path / "run" / "model.zip", device="cpu")
     assert model.policy.action_net.weight.any()  # updated after the release
+
+
+def test_training_is_a_function_of_its_seed_and_step_count(tmp_path):
+    """The same config and seed train the same weights bit for bit (torch on one thread, seeded scenes and noise);
+    another seed does not. A run stopped by its time limit is this, cut at the step count it reached."""
+    from stable_baselines3 import PPO
+
+    def weights(seed: int, name: str):
+        train(TrainConfig(total_timesteps=64, n_steps=32, batch_size=32, n_envs=2, seed=seed, critic_warmup_steps=0,
+                          learning_rate=1e-3, eval_episodes=0, checkpoint_freq=0, verbose=0, out=tmp_path / name))
+        params = PPO.load(tmp_path / name / "model.zip", device="cpu").policy.state_dict()
+        return {k: v.numpy() for k, v in params.items()}
+
+    a, b, c = weights(0, "a"), weights(0, "b"), weights(1, "c")
+    assert all(np.array_equal(a[k], b[k]) for k in a)
+    assert not all(np.array_equal(a[k], c[k]) for k in a)
 
 
 def test_train_stops_at_the_time_limit_and_saves(tmp_path):

@@ -1,6 +1,7 @@
 """scripts/rl_zoo3_ppo.yml: rl_zoo3's hyperparameter file for the env is the project's PPO recipe, and
 stable-baselines3's PPO takes it (rl_zoo3 itself is an optional extra: `pip install -e ".[zoo]"`)."""
 
+import math
 from pathlib import Path
 
 import pytest
@@ -16,7 +17,7 @@ def _hyper() -> dict:
 
 
 def test_the_zoo_file_is_the_training_recipe():
-    from g1_locomanip_env.training import DEFAULTS, TrainConfig
+    from g1_locomanip_env.training import DEFAULTS, SDE_FEATURE_NORM, TrainConfig
 
     h, c = _hyper(), TrainConfig(out=Path("unused"))
     assert h["policy"] == "MlpPolicy"
@@ -24,8 +25,9 @@ def test_the_zoo_file_is_the_training_recipe():
     assert h["batch_size"] == DEFAULTS["ppo"]["batch_size"]
     assert h["learning_rate"] == DEFAULTS["ppo"]["learning_rate"] and h["target_kl"] == c.target_kl
     assert float(h["ent_coef"]) == float(DEFAULTS["ppo"]["ent_coef"])
+    assert h["use_sde"] is DEFAULTS["ppo"]["use_sde"] is True and h["sde_sample_freq"] == c.sde_sample_freq
     kwargs = _policy_kwargs(h)
-    assert kwargs["log_std_init"] == c.log_std_init
+    assert kwargs["log_std_init"] == pytest.approx(c.log_std_init - math.log(SDE_FEATURE_NORM), abs=0.005)
     assert tuple(kwargs["net_arch"]["pi"]) == tuple(kwargs["net_arch"]["vf"]) == c.net_arch
 
 

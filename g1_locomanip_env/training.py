@@ -34,7 +34,9 @@ __all__ = [
     "ACTION_HEADS",
     "ALGOS",
     "DEFAULTS",
+    "LEARN_ACTIONS",
     "SDE_FEATURE_NORM",
+    "freeze_actions",
     "START_METHODS",
     "TrainConfig",
     "final_eval",
@@ -45,10 +47,14 @@ __all__ = [
 
 ALGOS = ("ppo", "sac")
 ACTION_HEADS = ("zero", "ortho")
+#: which residual channels PPO learns (RESIDUAL_ACTIONS indices)
+LEARN_ACTIONS: dict[str, tuple[int, ...]] = {"hand": (0, 1, 2), "all": tuple(range(9))}
 #: per algorithm, where they differ: what a field left at None means
 DEFAULTS: dict[str, dict[str, Any]] = {
-    "ppo": {"batch_size": 256, "learning_rate": 2e-4, "ent_coef": "0.0", "use_sde": True},
-    "sac": {"batch_size": 256, "learning_rate": 3e-4, "ent_coef": "auto_0.01", "use_sde": False},
+    "ppo": {"batch_size": 256, "learning_rate": 2e-4, "ent_coef": "0.0", "use_sde": True,
+            "learn_actions": "all"},
+    "sac": {"batch_size": 256, "learning_rate": 3e-4, "ent_coef": "auto_0.01", "use_sde": False,
+            "learn_actions": "all"},
 }
 
 
@@ -66,7 +72,7 @@ def _bad(name: str, allowed: str, value: Any) -> ValueError:
 class TrainConfig:
     """A training run; one field per flag of ``scripts/train_residual.py`` (its ``--help`` explains them).
 
-    ``batch_size``, ``learning_rate``, ``ent_coef`` and ``use_sde`` left at None take the algorithm's
+    ``batch_size``, ``learning_rate``, ``ent_coef``, ``use_sde`` and ``learn_actions`` left at None take the algorithm's
     :data:`DEFAULTS`, ``out`` ``out/residual_<algo>`` (:meth:`resolved`); ``time_limit_minutes`` None: no
     wall-clock limit; ``eval_max_steps`` None: the env's 3000-step limit; ``target_kl`` 0: no limit;
     ``eval_episodes`` 0: no evaluation; ``eval_freq`` 0: only the final one; ``checkpoint_freq`` 0: no checkpoints.
@@ -94,6 +100,9 @@ class TrainConfig:
     #: and passes the governor's low-pass filters (white noise is averaged away by them)
     use_sde: bool | None = None
     sde_sample_freq: int = 100
+    #: the action channels the residual learns ("all": all nine; PPO "hand": the three hand channels, the CoM and
+    #: walking ones stay exactly the expert's, so that PPO's trust region is spent where the perturbed tasks are lost)
+    learn_actions: str | None = None
     action_head: str = "zero"
     target_kl: float = 0.15
     ent_coef: float | str | None = None
@@ -126,6 +135,11 @@ class TrainConfig:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < low:
                 raise _bad(name, f"an integer >= {low}", value)
+        if self.learn_actions is not None and self.learn_actions not in LEARN_ACTIONS:
+            raise _bad("learn_actions", f"one of {list(LEARN_ACTIONS)}", self.learn_actions)
+        if self.learn_actions not in (None, "all") and self.algo != "ppo":
+            raise ValueError(f"--learn-actions {self.learn_actions} is implemented for ppo only; pass --learn-actions "
+                             f"all with --algo {self.algo}")
         if self.use_sde is not None and not isinstance(self.use_sde, bool):
             raise _bad("use_sde", "True, False or None", self.use_sde)
         if self.use_sde and self.algo != "ppo":
@@ -189,6 +203,7 @@ class TrainConfig:
             learning_rate=self.learning_rate if self.learning_rate is not None else d["learning_rate"],
             ent_coef=self._ent_coef(),
             use_sde=self.use_sde if self.use_sde is not None else d["use_sde"],
+            learn_actions=self.learn_actions if self.learn_actions is not None else d["learn_actions"],
         )
 
 
@@ -364,6 +379,19 @@ def init_action_head(model: Any, algo: str, log_std_init: float, head: str,
                 actor.log_std.bias[hand] = hand_log_std_init
 
 
+def freeze_actions(model: Any, learned: tuple[int, ...]) -> None:
+    """PPO: the action mean's rows and the log-std's entries of the channels not in ``learned`` take no gradient
+    (hooks zero it; Adam then leaves them as they are: with a zero action head their residual stays exactly 0)."""
+    import torch
+
+    policy = model.policy
+    keep = torch.zeros(policy.action_net.out_features)
+    keep[list(learned)] = 1.0
+    policy.action_net.weight.register_hook(lambda g: g * keep[:, None])
+    policy.action_net.bias.register_hook(lambda g: g * keep)
+    policy.log_std.register_hook(lambda g: g * keep)  # (actions,) or gSDE's (features, actions): broadcast
+
+
 def final_eval(model: Any, eval_env: Any, n: int, seed: int) -> dict[str, Any]:
     """``n`` deterministic episodes on seeds ``seed``, ``seed`` + 1, ... (the training's observation statistics):
     successes with a 95% Wilson interval, mean return and length."""
@@ -439,6 +467,8 @@ def train(config: TrainConfig, *, started_at: float | None = None) -> dict[str, 
                      ent_coef=c.ent_coef, target_entropy=target_entropy, policy_kwargs=dict(net_arch=net))
         model = SAC("MlpPolicy", venv, seed=c.seed, device="cpu", verbose=c.verbose, **hyper)
     init_action_head(model, c.algo, c.log_std_init, c.action_head, c.hand_log_std_init)
+    if c.algo == "ppo" and c.learn_actions != "all":
+        freeze_actions(model, LEARN_ACTIONS[c.learn_actions])
 
     warmup, curve = CriticWarmup(c.critic_warmup_steps, c.algo), EpisodeCurve(t_start)
     callbacks = [warmup, curve]
@@ -494,7 +524,7 @@ def train(config: TrainConfig, *, started_at: float | None = None) -> dict[str, 
         "steps_per_s": model.num_timesteps / train_wall if train_wall > 0 else math.nan,
         "hyperparameters": {k: v for k, v in hyper.items() if k != "policy_kwargs"}
         | {"net_arch": net, "log_std_init": c.log_std_init, "hand_log_std_init": c.hand_log_std_init,
-           "sde_feature_norm": SDE_FEATURE_NORM if c.use_sde else None,
+           "sde_feature_norm": SDE_FEATURE_NORM if c.use_sde else None, "learn_actions": c.learn_actions,
            "action_head": c.action_head,
            "critic_warmup_steps": c.critic_warmup_steps},
         "actor_released_at": warmup.released_at,

@@ -19,18 +19,21 @@ the walk to the table), except on the three hand channels, ``--hand-log-std-init
 target): the perturbed tasks are lost at the hand (a heavier box sags out of the lift, a placement lands just
 outside its tolerance), and a constant hand residual of +0.6 (3 cm up) during the lift alone rescued each of the
 heavy task's scenes 5000-5004. The noise is state-dependent (gSDE, ``--use-sde``, Raffin et al. 2022): a linear
-function of the policy's last features whose weights are drawn anew every ``--sde-sample-freq`` 50 steps (1 s), so
-each draw is a residual held for a second, which passes the governor's filters (time constant 0.15 s on the hand):
-white noise comes out of the hand filter at 0.19 of its std, noise held for 1 s at 0.86 (measured), and the
-previous recipe (white noise, hand std 0.08) moved the heavy task only from 37 to 45/100 in 30 minutes. The std
-is learned. For the first
-``--critic-warmup-steps`` (16,384: eight rollouts) the actor is frozen and only the critic learns, so the first
-policy updates follow advantages of a critic trained on the expert's own returns (Silver et al.'s burn-in).
+function of the policy's last features whose weights are drawn anew every ``--sde-sample-freq`` 100 steps (2 s),
+so each draw is a residual held for two seconds, which passes the governor's filters (time constant 0.15 s on the
+hand): white noise comes out of the hand filter at 0.19 of its std, noise held for 1 s at 0.86 (measured). The std
+is learned. All nine channels are learned by default; ``--learn-actions hand`` learns the hand's three only (the
+CoM and walking residuals stay exactly zero), since PPO's trust region (``--target-kl``) is otherwise spent on
+them: their std is 7x smaller, so the same shift of their mean costs 50x the KL, and with all nine learned every
+update stopped at the KL limit after one or two epochs while the lift's mean residual moved +0.04 in 180k steps.
+With the hand alone the updates ran 3-6 epochs and the hand's means moved 5x as far in 50k steps, but not up in
+the lift (-1 cm in the reach instead), and the rollout success fell from 0.78 to 0.55: not the default. For the
+first ``--critic-warmup-steps`` (16,384: eight rollouts) the actor is frozen and only the critic learns, so the
+first policy updates follow advantages of a critic trained on the expert's own returns (Silver et al.'s burn-in).
 Observations and rewards are normalised (``VecNormalize``). PPO: 1024 steps per env and rollout (two envs: about
-one episode), minibatches of 256, 10 epochs, a learning rate of 1e-4 with ``--target-kl`` 0.05 (the KL counts the
-mean's shift in stds: 0.1 std on all nine actions is a KL of 0.045), gamma 0.99, GAE 0.95, nets (64, 64), no
-entropy bonus: the hyperparameters of the earlier runs' best (README, run A), with the warm-up and the hand's own
-std added.
+one episode), minibatches of 256, 10 epochs, a learning rate of 2e-4 with ``--target-kl`` 0.15, ``--gamma`` 0.999
+(a 20 s horizon at 50 Hz: the lift's payoff, the carry, the placement and the success, comes 5-15 s after it; at
+0.99 it is out of sight), GAE 0.95, nets (64, 64), no entropy bonus.
 SAC (not tuned):
 the same start (mean layer, log-std layer at ``--log-std-init``), target entropy that of the initial noise so
 entropy tuning does not widen it, and no uniform-random warm-up (``learning_starts`` 0).
@@ -67,7 +70,14 @@ from g1_locomanip_env.cli import (  # noqa: E402
     positive_int,
     residual_scales_from_args,
 )
-from g1_locomanip_env.training import ACTION_HEADS, ALGOS, START_METHODS, TrainConfig, train  # noqa: E402
+from g1_locomanip_env.training import (  # noqa: E402
+    ACTION_HEADS,
+    ALGOS,
+    LEARN_ACTIONS,
+    START_METHODS,
+    TrainConfig,
+    train,
+)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -108,6 +118,9 @@ def main(argv: list[str] | None = None) -> int:
     hp.add_argument("--sde-sample-freq", type=positive_int("--sde-sample-freq"), default=d.sde_sample_freq,
                     help=f"PPO with --use-sde: draw new noise weights every N steps (default {d.sde_sample_freq}: "
                          f"{d.sde_sample_freq / 50:g} s)")
+    hp.add_argument("--learn-actions", choices=tuple(LEARN_ACTIONS), default=None,
+                    help="the residual channels learned: all nine (default) or, PPO, the hand's three (the CoM and "
+                         "walking residuals stay 0)")
     hp.add_argument("--action-head", choices=ACTION_HEADS, default=d.action_head,
                     help="initial action mean layer: zero (the initial deterministic policy is the expert exactly; "
                          "default) or stable-baselines3's orthogonal init with gain 0.01")
@@ -144,7 +157,7 @@ def main(argv: list[str] | None = None) -> int:
             n_envs=args.n_envs, seed=args.seed, out=args.out, start_method=args.start_method, n_steps=args.n_steps,
             batch_size=args.batch_size, n_epochs=args.n_epochs, learning_rate=args.learning_rate, gamma=args.gamma,
             log_std_init=args.log_std_init, hand_log_std_init=args.hand_log_std_init, use_sde=args.use_sde,
-            sde_sample_freq=args.sde_sample_freq,
+            sde_sample_freq=args.sde_sample_freq, learn_actions=args.learn_actions,
             action_head=args.action_head, target_kl=args.target_kl,
             ent_coef=args.ent_coef, net_arch=tuple(args.net_arch), buffer_size=args.buffer_size,
             critic_warmup_steps=args.critic_warmup_steps,

@@ -171,6 +171,8 @@ def test_evaluate_script_json_and_table(tmp_path):
     ({"eval_episodes": -1}, "--eval-episodes (eval_episodes) must be an integer >= 0"),
     ({"algo": "sac", "use_sde": True}, "--use-sde (use_sde) is implemented for ppo only"),
     ({"sde_sample_freq": 0}, "--sde-sample-freq (sde_sample_freq) must be an integer >= 1"),
+    ({"learn_actions": "arms"}, "--learn-actions (learn_actions) must be one of"),
+    ({"algo": "sac", "learn_actions": "hand"}, "--learn-actions hand is implemented for ppo only"),
 ])
 def test_a_bad_training_config_is_a_clear_error(overrides, message, tmp_path):
     with pytest.raises(ValueError, match=message.replace("(", r"\(").replace(")", r"\)")):
@@ -214,12 +216,18 @@ def test_the_policy_starts_as_the_expert_and_the_actor_waits_for_the_critic(trai
 def test_the_actor_moves_once_the_warmup_is_over(tmp_path):
     summary = train(TrainConfig(total_timesteps=64, n_steps=16, batch_size=16, n_envs=1, critic_warmup_steps=32,
                                 learning_rate=1e-3, eval_episodes=0, checkpoint_freq=0, verbose=0,
-                                out=tmp_path / "run"))
+                                learn_actions="hand", out=tmp_path / "run"))
     from stable_baselines3 import PPO
 
     assert summary["actor_released_at"] == 32
     model = PPO.load(tmp_path / "run" / "model.zip", device="cpu")
-    assert model.policy.action_net.weight.any()  # updated after the release
+    weight, bias = model.policy.action_net.weight.detach().numpy(), model.policy.action_net.bias.detach().numpy()
+    assert weight[:3].any()  # the hand's mean rows updated after the release
+    # the CoM and walking channels are not learned (--learn-actions hand): their residual stays exactly zero
+    assert not weight[3:].any() and not bias[3:].any()
+    log_std = model.policy.log_std.detach().numpy()
+    assert np.all(log_std[:, 3:] == np.float32(-4.0 - np.log(SDE_FEATURE_NORM))) and summary["hyperparameters"][
+        "learn_actions"] == "hand"
 
 
 def test_training_is_a_function_of_its_seed_and_step_count(tmp_path):

@@ -40,13 +40,18 @@ def plot_loss(summary: dict, path: Path) -> None:
 
     curve = summary["curve"]
     fig, ax = plt.subplots(figsize=(5.5, 3.4))
-    ax.semilogy([r["epoch"] for r in curve], [r["train_loss"] for r in curve], label="train")
+    epochs = range(1, len(curve) + 1)  # counted across the DAgger rounds (each row's "epoch" restarts per round)
+    ax.semilogy(epochs, [r["train_loss"] for r in curve], label="train")
     if "val_loss" in curve[0]:
-        ax.semilogy([r["epoch"] for r in curve], [r["val_loss"] for r in curve], label="validation")
-    ax.set_xlabel("epoch")
+        ax.semilogy(epochs, [r["val_loss"] for r in curve], label="validation")
+    for r in curve:
+        if r.get("round", 0) > 0 and r["epoch"] == 1:
+            ax.axvline(epochs[curve.index(r)], color="0.8", lw=0.8)  # a DAgger round's data joins here
+    ax.set_xlabel("epoch (grey: a DAgger round's states join the data)")
     ax.set_ylabel("loss (MSE + 0.1 grasp BCE)")
     d = summary["data"]
-    ax.set_title(f"BC on {d['episodes']} demos ({d['pairs']} pairs), {summary['wall_time_s'] / 60:.1f} min",
+    dagger = f" + {d['dagger_episodes']} DAgger episodes" if d.get("dagger_episodes") else ""
+    ax.set_title(f"BC on {d['episodes']} demos ({d['pairs']} pairs){dagger}, {summary['wall_time_s'] / 60:.1f} min",
                  fontsize=9)
     ax.legend()
     fig.tight_layout()

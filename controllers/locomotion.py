@@ -24,7 +24,7 @@ swing foot cannot cross over to catch).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import pinocchio as pin
@@ -39,7 +39,17 @@ from controllers.tasks import DCMTask
 from controllers.trajectory import QuinticSegment
 from controllers.wbc import TaskGains, WholeBodyController
 
-__all__ = ["STEP_ADJUSTMENT", "GaitTracker", "StepAdjustment", "sole_pose4"]
+__all__ = [
+    "MAX_WALKING_SPEED_MPS",
+    "STEP_ADJUSTMENT",
+    "GaitTracker",
+    "SpeedGait",
+    "StepAdjustment",
+    "gait_for_speed",
+    "sole_pose4",
+    "swing_joint_accelerations",
+    "swing_zmp_gain",
+]
 
 #: Posture gains of the waist and arms while walking (the QP's default posture gains are for standing).
 UPPER_BODY_WALKING_POSTURE = TaskGains(kp=50.0, weight=10.0)
@@ -96,6 +106,44 @@ class StepAdjustment:
 #: The walking controllers' default step adjustment.
 STEP_ADJUSTMENT = StepAdjustment()
 
+#: The fastest forward walk :func:`gait_for_speed` plans (m/s).
+MAX_WALKING_SPEED_MPS = 0.5
+
+
+@dataclass(frozen=True)
+class SpeedGait:
+    """What a walk at a commanded speed runs with: the gait, the upper body's posture gains while walking, and the
+    step adjustment (the arguments of :class:`GaitTracker`)."""
+
+    gait: GaitConfig
+    upper_body_posture: TaskGains
+    step_adjustment: StepAdjustment
+
+
+def gait_for_speed(speed_mps: float, dt: float = 0.002) -> SpeedGait:
+    """A forward walk at ``speed_mps`` (0 < speed <= :data:`MAX_WALKING_SPEED_MPS`): steps of ``speed * 0.54`` m at
+    a 0.54 s cadence (0.45 s single support, 0.09 s double support), against the default gait's 0.16 m per 0.7 s
+    (0.23 m/s). What a faster cadence needs, each measured on the G1 (``run_walk``, 12.5 m forward at 0.46 m/s):
+
+    * the swinging leg's inertia in the plan (``swing_inertia_compensation``): a 0.5 m swing in 0.45 s accelerates
+      the sole at up to 14 m/s^2, which moves the ZMP ~9 cm towards the toe, past the sole's 8.5 cm half-length;
+    * ``touchdown_velocity_mps = 0.3``: the swing sole trails its path by 5-10 mm and landed 62 ms late, most of a
+      90 ms double support; arriving moving down it lands within ~20 ms of the plan;
+    * the waist and arms held with posture kp 200 (the default walk's 50): arm drift 2.2 -> 1.0 cm;
+    * ``ankle_lateral_m = 0.025``: with no push the walk's lateral DCM error swings by +-2.0-2.4 cm each step (the
+      CoM's sway lags the plan's) and the stance ankle absorbs it (the ZMP stayed >= 2 mm inside the soles without
+      any step adjusted); at the default's 1.5 cm every third landing was shifted ~3.5 cm and the walk fell behind.
+    """
+    if not (math.isfinite(speed_mps) and 0 < speed_mps <= MAX_WALKING_SPEED_MPS):
+        raise ValueError(f"speed_mps must be in (0, {MAX_WALKING_SPEED_MPS}] m/s, got {speed_mps}")
+    single, double = 0.45, 0.09
+    base = GaitConfig(dt=dt)
+    gait = replace(base, single_support_s=single, double_support_s=double, touchdown_velocity_mps=0.3,
+                   swing_inertia_compensation=True,
+                   footsteps=replace(base.footsteps, step_length=speed_mps * (single + double)))
+    return SpeedGait(gait, TaskGains(kp=200.0, weight=UPPER_BODY_WALKING_POSTURE.weight),
+                     replace(STEP_ADJUSTMENT, ankle_lateral_m=0.025))
+
 
 class _Adjusted:
     """The landing shift of the present swing: a quintic (xy) towards ``target`` ending at touchdown."""
@@ -114,6 +162,68 @@ def sole_pose4(controller: WholeBodyController, side: str) -> NDArray[np.float64
     robot = controller.robot
     T = robot.placement(robot.frame_id(sole_frame_name(_SIDE_TO_FOOT[side])))
     return np.array([*T.translation, pin.rpy.matrixToRpy(T.rotation)[2]])
+
+
+def _upper_body_joints() -> list[int]:
+    """Indices (into the actuated joints) of the waist and arms."""
+    return [i for i, name in enumerate(ACTUATED_JOINTS) if not any(k in name for k in ("hip", "knee", "ankle"))]
+
+
+def swing_joint_accelerations(
+    controller: WholeBodyController, swing: str, sole_acc_xy: NDArray[np.float64]
+) -> NDArray[np.float64]:
+    """The joint accelerations (nv,) that give the ``swing`` sole the horizontal acceleration ``sole_acc_xy``
+    (world, m/s^2) with what the walking QP holds while a leg swings: the stance sole still, the pelvis upright, the
+    waist and arms held, the CoM on its plan (unaccelerated), the swing sole not turning nor moving vertically.
+    Those 23 rows and the swing sole's 6 fix the 29 accelerations (velocity terms aside), at the controller's model
+    configuration. A separate ``pin.Data``: the controller's is left as it is."""
+    if swing not in _SIDE_TO_FOOT:
+        raise ValueError(f"swing must be one of {sorted(_SIDE_TO_FOOT)}, got {swing!r}")
+    robot = controller.robot
+    model, q = robot.model, robot.q
+    data = model.createData()
+    pin.computeJointJacobians(model, data, q)
+    pin.updateFramePlacements(model, data)
+    stance = "right" if swing == "left" else "left"
+
+    def sole_jacobian(side: str) -> NDArray[np.float64]:
+        fid = model.getFrameId(sole_frame_name(_SIDE_TO_FOOT[side]))
+        return pin.getFrameJacobian(model, data, fid, pin.LOCAL_WORLD_ALIGNED)
+
+    pelvis = pin.getFrameJacobian(model, data, model.getFrameId("pelvis"), pin.LOCAL_WORLD_ALIGNED)[3:]
+    upper = [6 + i for i in _upper_body_joints()]
+    held = np.zeros((len(upper), model.nv))
+    held[np.arange(len(upper)), upper] = 1.0
+    com = pin.jacobianCenterOfMass(model, data, q)
+    rows = np.vstack([sole_jacobian(swing), sole_jacobian(stance), pelvis, held, com])
+    rhs = np.zeros(rows.shape[0])
+    rhs[:2] = sole_acc_xy
+    return np.linalg.solve(rows, rhs)
+
+
+def swing_zmp_gain(controller: WholeBodyController, swing: str) -> NDArray[np.float64]:
+    """The 2x2 gain from the ``swing`` sole's horizontal acceleration to the shift of the whole robot's ZMP (m per
+    m/s^2, in the stance sole's axes), at the controller's model configuration.
+
+    For a unit acceleration of the swing sole (:func:`swing_joint_accelerations`) the centroidal map gives the rate
+    of angular momentum about the CoM, and the ZMP moves by ``(-Ldot_y, Ldot_x) / (m g)`` (the CoM's acceleration,
+    and with it the LIPM's part of the ZMP, unchanged). On the G1 at the stand pose: 5.9 mm per m/s^2 forward, 5.0
+    sideways; a least-squares fit of the measured ZMP error against the swing sole's acceleration over a walk gives
+    5.7-6.2 mm (R^2 0.89-0.93)."""
+    robot = controller.robot
+    model = robot.model
+    data = model.createData()
+    centroidal = pin.computeCentroidalMap(model, data, robot.q)
+    mg = pin.computeTotalMass(model) * float(np.linalg.norm(robot.gravity))
+    stance = "right" if swing == "left" else "left"
+    pin.updateFramePlacements(model, data)
+    yaw = pin.rpy.matrixToRpy(data.oMf[model.getFrameId(sole_frame_name(_SIDE_TO_FOOT[stance]))].rotation)[2]
+    R = rz(yaw)[:2, :2]
+    gain = np.zeros((2, 2))
+    for j in range(2):  # unit acceleration along the stance sole's x, then y
+        ang = (centroidal @ swing_joint_accelerations(controller, swing, R[:, j]))[3:]
+        gain[:, j] = R.T @ np.array([-ang[1], ang[0]]) / mg
+    return gain
 
 
 class GaitTracker:
@@ -146,6 +256,7 @@ class GaitTracker:
         self.pattern: WalkingPattern | None = None
         self._pending: WalkingPattern | None = None
         self._last_replan_t = -math.inf
+        self._swing_gain: dict[str, NDArray[np.float64]] | None = None
         controller.swing_weight_scale = swing_weight_scale  # the controller weighs the feet by stance
         # sole corners in the sole frame (xy), per side
         self._corners = {foot.split("_")[0]: (foot_contact_points(foot) - sole_offset(foot))[:, :2] for foot in FEET}
@@ -160,7 +271,17 @@ class GaitTracker:
             robot.com(robot.q),
             goal,
             t0=t,
+            swing_zmp_gain=self.swing_zmp_gain(),
         ))
+
+    def swing_zmp_gain(self) -> dict[str, NDArray[np.float64]] | None:
+        """Per swinging side, :func:`swing_zmp_gain` at the configuration of this tracker's first walk (None without
+        ``GaitConfig.swing_inertia_compensation``)."""
+        if not self.config.swing_inertia_compensation:
+            return None
+        if self._swing_gain is None:
+            self._swing_gain = {side: swing_zmp_gain(self.controller, side) for side in ("left", "right")}
+        return self._swing_gain
 
     def follow(self, pattern: WalkingPattern) -> WalkingPattern:
         """Walk ``pattern`` (planned by the caller, from the present stance) from now on."""
@@ -199,7 +320,7 @@ class GaitTracker:
         """Posture gains of the waist and arms while walking: nothing else holds them, and a soft upper body is
         what the QP would otherwise swing to help the CoM."""
         kp, kd, w = self.controller.posture_gains
-        upper = [i for i, name in enumerate(ACTUATED_JOINTS) if not any(k in name for k in ("hip", "knee", "ankle"))]
+        upper = _upper_body_joints()
         kp[upper] = gains.kp
         kd[upper] = 2.0 * np.sqrt(gains.kp) if gains.kd is None else gains.kd
         w[upper] = gains.weight
@@ -270,7 +391,7 @@ class GaitTracker:
         first = "right" if step.footstep.side == "left" else "left"
         kwargs = dict(com_vel=vel, com_acc=acc, zmp0=s.zmp_ref, first=first, t0=t, initial_hold=0.0,
                       initial_ds=self.config.double_support_s, preview=p.preview,
-                      steps_before=p.steps_before + adj.step + 1)
+                      steps_before=p.steps_before + adj.step + 1, swing_zmp_gain=p.swing_zmp_gain)
         if self.shift_rest:  # the footsteps still to come, moved by the same shift (no goal to walk back to)
             dx, dy = (float(v) for v in adj.target)
             rest = [Footstep(st.footstep.side, Pose2D(st.footstep.pose.x + dx, st.footstep.pose.y + dy,

@@ -22,12 +22,19 @@ from controllers.expert import Phase
 from controllers.frames import feet_midpoint, planar_pose
 from controllers.gait import GaitConfig
 from controllers.ik import whole_body_ik
-from controllers.locomotion import STEP_ADJUSTMENT, GaitTracker, StepAdjustment, sole_pose4
+from controllers.locomotion import (
+    STEP_ADJUSTMENT,
+    UPPER_BODY_WALKING_POSTURE,
+    GaitTracker,
+    StepAdjustment,
+    gait_for_speed,
+    sole_pose4,
+)
 from controllers.qp import QPConfig
 from controllers.recovery import RecoveryConfig, StepRecovery
 from controllers.robot_description import HANDS
 from controllers.trajectory import QuinticSegment, SO3Path
-from controllers.wbc import WbcConfig, WholeBodyController
+from controllers.wbc import TaskGains, WbcConfig, WholeBodyController
 from g1_locomanip_env.config import (
     PushSchedule,
     SceneConfig,
@@ -410,9 +417,15 @@ def run_walk(
     gait: GaitConfig | None = None,
     pushes: PushSchedule | None = None,
     step_adjustment: StepAdjustment | None = STEP_ADJUSTMENT,
+    speed: float | None = None,
+    upper_body_posture: TaskGains | None = None,
 ) -> dict:
     """Walk ``distance`` m in ``direction`` (in the start frame) while turning ``turn_deg``, stop in double
     support and settle for ``settle_s``. ``step_length`` (m per step) sets the limit for the chosen direction.
+    ``speed`` (m/s, forward walks only): the gait, upper-body gains and step adjustment of
+    :func:`~controllers.locomotion.gait_for_speed` instead (with ``step_length``, ``gait`` and ``step_adjustment``
+    left at their defaults). ``upper_body_posture``: the waist's and arms' gains while walking (default
+    :data:`~controllers.locomotion.UPPER_BODY_WALKING_POSTURE`).
     The walk is on open floor (:func:`open_floor_scene`). ``pushes`` push the pelvis on the way (random times and
     directions drawn from ``seed``; the JSON lists them).
 
@@ -431,13 +444,20 @@ def run_walk(
     # open floor: a 2 m walk forward would otherwise run into the table 1 m ahead (hands into its top)
     sim, controller, loop = standing_setup(solver=solver, scene=open_floor_scene())
     dt = controller.config.dt  # the control period (one QP per tick)
+    upper_body = upper_body_posture or UPPER_BODY_WALKING_POSTURE
+    if speed is not None:
+        if direction != "forward" or step_length is not None or gait is not None or upper_body_posture is not None:
+            raise ValueError("speed is for forward walks, without step_length, gait or upper_body_posture (it sets "
+                             "them)")
+        preset = gait_for_speed(speed, dt)
+        gait, upper_body, step_adjustment = preset.gait, preset.upper_body_posture, preset.step_adjustment
     gait = gait or GaitConfig(dt=dt)
     if step_length is not None:
         if not (math.isfinite(step_length) and step_length > 0):
             raise ValueError(f"step_length must be finite and > 0, got {step_length}")
         field = {"forward": "step_length", "backward": "back_step_length"}.get(direction, "side_step_length")
         gait = replace(gait, footsteps=replace(gait.footsteps, **{field: step_length}))
-    tracker = GaitTracker(controller, gait, step_adjustment=step_adjustment)
+    tracker = GaitTracker(controller, gait, step_adjustment=step_adjustment, upper_body_posture=upper_body)
     recorder = StateRecorder(sim, video, quality=video_quality)
     robot = controller.robot
     start = feet_midpoint(robot)
@@ -493,6 +513,9 @@ def run_walk(
         "com_tracking_error_max_m": com_err_max,
         "direction": direction,
         "turn_deg": turn_deg,
+        "speed_command_mps": speed,
+        "step_length_m": gait.footsteps.step_length if direction == "forward" else None,
+        "step_period_s": gait.single_support_s + gait.double_support_s,
         "pushes": _push_log(pusher),
         "step_adjustments": _adjustment_log(tracker.adjustments),
     }

@@ -5,6 +5,7 @@
     python scripts/run_scenario.py reach --hand left --target-offset 0.1 0.05 0.1 --seed 0 --json out.json
     python scripts/run_scenario.py walk --distance 2 --direction forward --turn-deg 0 --step-length 0.16 \
         --seed 0 --json out.json [--video out.mp4] [--push-newtons 30 --push-every 2.5 | --push-at 3 5.5]
+    python scripts/run_scenario.py walk --distance 12.5 --speed 0.46 --json out.json    # 51 steps at 0.45 m/s
     python scripts/run_scenario.py capstone --seed 0 [--nominal] [--object-mass 0.5] [--layout side|backward|random] \
         --json out.json [--video out.mp4] [--plots DIR] [--push-newtons 40 --push-seconds 0.1 --push-every 2.5 \
         [--push-direction DEG] [--push-while carrying|always]]
@@ -27,6 +28,7 @@ import json
 import sys
 from pathlib import Path
 
+from controllers.locomotion import MAX_WALKING_SPEED_MPS
 from controllers.solvers import SOLVERS
 from controllers.timing import format_stage_table
 from g1_locomanip_env.cli import add_push_schedule_args, push_direction, push_schedule_from_args
@@ -83,6 +85,10 @@ def _parser() -> argparse.ArgumentParser:
     walk.add_argument("--direction", choices=list(WALK_DIRECTIONS), default="forward")
     walk.add_argument("--turn-deg", type=float, default=0.0)
     walk.add_argument("--step-length", type=float, help="m per step in the chosen direction (default: gait config)")
+    walk.add_argument("--speed", type=float, metavar="MPS",
+                      help=f"walk forward at this speed (0 < MPS <= {MAX_WALKING_SPEED_MPS}): steps of 0.54 MPS m "
+                           "every 0.54 s, the swing leg's inertia in the plan (controllers.locomotion.gait_for_speed); "
+                           "not with --step-length or another --direction")
     common(walk)
     add_push_schedule_args(walk)
 
@@ -184,6 +190,7 @@ def main(argv: list[str] | None = None) -> int:
                 direction=args.direction,
                 turn_deg=args.turn_deg,
                 step_length=args.step_length,
+                speed=args.speed,
                 seed=args.seed,
                 solver=args.solver,
                 video=args.video,

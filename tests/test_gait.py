@@ -186,3 +186,55 @@ def test_support_polygon_distance_and_clamp_on_random_polygons():
             np.testing.assert_allclose(q, centre + s * (p - centre), atol=1e-12)  # on the segment
             assert signed_distance(q, hull) == pytest.approx(margin, abs=1e-12)  # margin inside, exactly
             assert signed_distance(centre + (s + 1e-6) * (p - centre), hull) < margin  # and no further
+
+
+def test_swing_trajectory_arrives_moving_down_at_the_touchdown_velocity():
+    start, end = np.array([0.0, 0.1, 0.0, 0.0]), np.array([0.5, 0.12, 0.0, 0.2])
+    sw = SwingTrajectory(start, end, 0.45, 0.05, touchdown_velocity=0.3)
+    p, v, a = sw.sample(0.0)  # lift-off at rest
+    np.testing.assert_allclose(p, start, atol=1e-12)
+    np.testing.assert_allclose(v, 0.0, atol=1e-12)
+    np.testing.assert_allclose(a, 0.0, atol=1e-12)
+    p, v, a = sw.sample(0.45)  # on the footstep, moving down at 0.3 m/s, no acceleration
+    np.testing.assert_allclose(p, end, atol=1e-12)
+    np.testing.assert_allclose(v, [0.0, 0.0, -0.3, 0.0], atol=1e-12)
+    np.testing.assert_allclose(a, 0.0, atol=1e-9)
+    assert min(sw.sample(t)[0][2] for t in np.linspace(0.0, 0.45, 91)) >= -1e-12  # never below the floor
+    h = 1e-6
+    for t in (0.05, 0.2, 0.4):
+        np.testing.assert_allclose((sw.sample(t + h)[0] - sw.sample(t - h)[0]) / (2 * h), sw.sample(t)[1], atol=1e-6)
+        np.testing.assert_allclose((sw.sample(t + h)[1] - sw.sample(t - h)[1]) / (2 * h), sw.sample(t)[2], atol=1e-4)
+    with pytest.raises(ValueError, match="touchdown_velocity"):
+        SwingTrajectory(start, end, 0.45, 0.05, touchdown_velocity=-0.1)
+
+
+def test_swing_horizontal_acceleration_is_the_samples_vectorised():
+    sw = SwingTrajectory(np.array([0.0, 0.1, 0.0, 0.0]), np.array([0.3, 0.05, 0.0, 0.4]), 0.5, 0.06, 0.2)
+    t = np.linspace(-0.1, 0.6, 71)  # clamped outside [0, T] like sample
+    expected = np.array([sw.sample(tk)[2][:2] for tk in t])
+    np.testing.assert_allclose(sw.horizontal_acceleration(t), expected, atol=1e-12)
+
+
+def test_swing_compensated_plan_puts_the_whole_robots_zmp_on_the_reference():
+    """The LIPM's ZMP of the plan's CoM (c - z c''/g) plus the swinging legs' shift G a (a: the swing sole's planned
+    horizontal acceleration) is the whole robot's ZMP; with ``swing_zmp_gain`` it follows the reference several
+    times closer than the plain LIPM plan, whose whole-robot ZMP is off by the full shift."""
+    cfg = GaitConfig(dt=0.002, single_support_s=0.45, double_support_s=0.09,
+                     footsteps=FootstepConfig(step_length=0.25))
+    left, right = np.array([0.03, 0.118, 0.0, 0.0]), np.array([0.03, -0.118, 0.0, 0.0])
+    com, goal, zc = np.array([0.02, 0.0, 0.68]), Pose2D(2.0, 0.0, 0.0), 0.68
+    gain = {"left": np.array([[0.0059, 0.0], [0.0002, 0.005]]), "right": np.array([[0.0059, 0.0], [-0.0002, 0.005]])}
+    errors = {}
+    for name, g in (("plain", None), ("compensated", gain)):
+        pattern = WalkingPattern(cfg, left, right, com, goal, swing_zmp_gain=g)
+        worst = 0.0
+        for t in np.arange(pattern.t0, pattern.t_end, cfg.dt):
+            s = pattern.sample(t)
+            zmp = s.com[:2] - zc / 9.81 * s.com_acc[:2]
+            for side, foot in s.feet.items():
+                if not foot.in_contact:
+                    zmp = zmp + gain[side] @ foot.acc[:2]  # the stance sole's yaw is 0 on this straight walk
+            worst = max(worst, float(np.abs(zmp - s.zmp_ref).max()))
+        errors[name] = worst
+    assert errors["plain"] > 0.06  # 14 m/s^2 of swing acceleration: ~8 cm
+    assert errors["compensated"] < 0.1 * errors["plain"]

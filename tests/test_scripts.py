@@ -32,6 +32,8 @@ def _run(args, tmp_path):
         (["walk", "--distance", "0.2", "--push-newtons", "20", "--push-at", "1.5", "--push-direction", "lateral"],
          {"steps_taken", "distance_m", "final_pose_error_m", "arm_drift_max_m", "zmp_margin_min_m",
           "com_tracking_error_max_m", "pushes", "step_adjustments"}),
+        (["walk", "--distance", "0.3", "--speed", "0.45"],
+         {"steps_taken", "average_speed_mps", "speed_command_mps", "step_length_m", "step_period_s"}),
     ],
 )
 def test_run_scenario_json(tmp_path, args, metrics):
@@ -49,6 +51,10 @@ def test_run_scenario_bad_input_is_an_error(tmp_path):
     assert proc.returncode != 0 and "seconds" in proc.stderr and not out.exists()
     proc, _ = _run(["stand", "--push-direction", "up"], tmp_path)
     assert proc.returncode != 0 and "push-direction" in proc.stderr
+    proc, out = _run(["walk", "--speed", "0.7"], tmp_path)
+    assert proc.returncode == 2 and "speed_mps must be in (0, 0.5]" in proc.stderr and not out.exists()
+    proc, _ = _run(["walk", "--speed", "0.3", "--direction", "left"], tmp_path)
+    assert proc.returncode == 2 and "speed is for forward walks" in proc.stderr
 
 
 def test_push_sweep_step_recovery_flags(tmp_path):

@@ -6,7 +6,10 @@ Timeline of a walk of n footsteps:
 
 In single support the ZMP reference sits at the stance sole's centre; in double support it moves between the
 two soles with a minimum-jerk blend. The CoM reference (xy) comes from :class:`PreviewController` over the whole
-reference (its horizon sees the next 1.6 s); the CoM height is held. :meth:`WalkingPattern.sample` gives, per
+reference (its horizon sees the next 1.6 s); the CoM height is held. The LIPM has all the mass at the CoM; a
+swinging leg's own acceleration moves the real ZMP by ``G a`` (``a`` the swing sole's horizontal acceleration,
+``G`` a 2x2 gain of the robot's inertia, ~6 mm per m/s^2 on the G1): with ``swing_zmp_gain`` the preview tracks
+the reference less that shift, so the whole robot's ZMP lands on the reference. :meth:`WalkingPattern.sample` gives, per
 control tick, the CoM reference, the stance flags for the QP's contacts and each foot's reference.
 
 A new goal while walking (:meth:`WalkingPattern.replan`) is taken at the next step boundary (the next
@@ -40,8 +43,13 @@ class GaitConfig:
     final_double_support_s: float = 0.8  # ZMP moves to the feet midpoint
     final_settle_s: float = 1.2  # then held there while the CoM comes to rest over it
     clearance_m: float = 0.05
+    #: The swing sole arrives moving down at this speed (:class:`SwingTrajectory`); 0: at rest.
+    touchdown_velocity_mps: float = 0.0
     preview_horizon_s: float = 1.6
     dt: float = 0.002
+    #: Plan the CoM for the ZMP shift of the swinging leg's inertia (the tracker computes the gain from the robot,
+    #: :func:`controllers.locomotion.swing_zmp_gain`; see :class:`WalkingPattern`). Off: the LIPM alone.
+    swing_inertia_compensation: bool = False
 
     def __post_init__(self) -> None:
         for name in (
@@ -56,8 +64,10 @@ class GaitConfig:
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"GaitConfig.{name} must be finite and > 0, got {value}")
-        if not (math.isfinite(self.clearance_m) and self.clearance_m >= 0):
-            raise ValueError(f"GaitConfig.clearance_m must be finite and >= 0, got {self.clearance_m}")
+        for name in ("clearance_m", "touchdown_velocity_mps"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0):
+                raise ValueError(f"GaitConfig.{name} must be finite and >= 0, got {value}")
 
 
 @dataclass(frozen=True, slots=True)
@@ -137,8 +147,10 @@ class WalkingPattern:
         footsteps: list[Footstep] | None = None,
         zmp_points: list[NDArray[np.float64] | None] | None = None,
         lipm_hull: NDArray[np.float64] | None = None,
+        swing_zmp_gain: dict[str, NDArray[np.float64]] | None = None,
     ) -> None:
         self.config = cfg = config
+        self.swing_zmp_gain = swing_zmp_gain
         self.goal = goal
         self.t0 = t0
         self.steps_before = steps_before
@@ -168,11 +180,13 @@ class WalkingPattern:
         self.initial_hold = initial_hold
         t = t0 + self.initial_hold + (cfg.initial_double_support_s if initial_ds is None else initial_ds)
         self.steps: list[_Step] = []
+        stance_yaws = []  # per step, the standing sole's yaw (the axes of swing_zmp_gain)
         z_floor = {k: v[2] for k, v in feet.items()}
         for fs in self.footsteps:
+            stance_yaws.append(float(feet["right" if fs.side == "left" else "left"][3]))
             start = feet[fs.side].copy()
             end = np.array([fs.pose.x, fs.pose.y, z_floor[fs.side], fs.pose.yaw])
-            swing = SwingTrajectory(start, end, cfg.single_support_s, cfg.clearance_m)
+            swing = SwingTrajectory(start, end, cfg.single_support_s, cfg.clearance_m, cfg.touchdown_velocity_mps)
             self.steps.append(_Step(fs, t, t + cfg.single_support_s, swing))
             feet[fs.side] = swing.end.copy()
             t += cfg.single_support_s + cfg.double_support_s
@@ -191,8 +205,11 @@ class WalkingPattern:
         self._zmp_ref = np.array([self._zmp_at(tk, zmp_start) for tk in self._times])
         self.lipm = lipm_hull is not None
         if lipm_hull is None:
+            preview_zmp = self._zmp_ref
+            if swing_zmp_gain is not None:
+                preview_zmp = self._zmp_ref - self._swing_zmp_shift(swing_zmp_gain, stance_yaws)
             self._com = self.preview.track(
-                self._zmp_ref,
+                preview_zmp,
                 np.asarray(com[:2], dtype=float),
                 None if com_vel is None else np.asarray(com_vel[:2], dtype=float),
                 None if com_acc is None else np.asarray(com_acc[:2], dtype=float),
@@ -212,6 +229,23 @@ class WalkingPattern:
                            ((self._com.com, self.com_height), (self._com.com_vel, 0.0), (self._com.com_acc, 0.0)))
 
     # ------------------------------------------------------------------ reference construction
+    def _swing_zmp_shift(self, gain: dict[str, NDArray[np.float64]], stance_yaws: list[float]) -> NDArray[np.float64]:
+        """Per tick (n, 2): the ZMP shift of the swinging legs' accelerations, ``R G R^T a`` (R: the stance sole's
+        yaw); zero in double support."""
+        shift = np.zeros((len(self._times), 2))
+        dt, t0 = self.config.dt, self.t0
+        for step, yaw in zip(self.steps, stance_yaws, strict=True):
+            i0 = max(0, math.ceil((step.t_liftoff - t0) / dt - 1e-9))
+            i1 = min(len(self._times), math.ceil((step.t_touchdown - t0) / dt - 1e-9))
+            if i1 <= i0:
+                continue
+            c, s = math.cos(yaw), math.sin(yaw)
+            R = np.array([[c, -s], [s, c]])
+            G = R @ np.asarray(gain[step.footstep.side], dtype=float) @ R.T
+            acc = step.swing.horizontal_acceleration(self._times[i0:i1] - step.t_liftoff)
+            shift[i0:i1] = acc @ G.T
+        return shift
+
     def _stance_sole(self, i: int) -> NDArray[np.float64]:
         """The ZMP reference (xy) during step i: the centre of the sole that stands, or ``zmp_points[i]``."""
         if self._zmp_points is not None and self._zmp_points[i] is not None:
@@ -349,4 +383,5 @@ class WalkingPattern:
             initial_ds=ds,
             preview=self.preview,
             steps_before=self.steps_before + len(landed),
+            swing_zmp_gain=self.swing_zmp_gain,
         )

@@ -5,13 +5,20 @@ wrote, saved as one torch file, loaded and run by :mod:`g1_locomanip_env.policie
     result = train_bc(BCConfig(dataset=Path("out/demos_task"), out=Path("out/bc"), time_limit_minutes=20))
     policy = BCPolicy.load("out/bc/bc_policy.pt"); action = policy.act_batch(obs[None])[0]
 
-Data: the (observation, action) pairs of the dataset's successful episodes (``successful_only``; the episode
-metadata says which), split by episode into training and validation sets (``val_fraction`` of the episodes, drawn
-from ``seed``). Observations are standardised by the training set's mean and standard deviation (stored in the
-file); actions are the env's task actions in [-1, 1]: the first six (hand target, walking velocity) fitted by mean
-squared error through a tanh, the last (``grasp``: > 0 on) by a logistic loss on its sign, which is the command
-(the expert only ever sends +-1). Adam, minibatches, one epoch at a time until ``epochs`` or the time limit;
-the weights kept are those of the epoch with the lowest validation loss.
+Data: the (observation, label) pairs of the dataset's successful episodes (``successful_only``; the episode metadata
+says which). The label (``labels``) is ``"goal"`` by default: the info's ``expert_goal_action``, the expert's
+command with the hand's target at the end of its present path segment. The command it sent (``"action"``) has the
+hand's target at a timed sample along the segment, which depends on the time since the segment began as much as on
+the state: the observation does not hold that, and a policy fitted to it stalls the hand wherever it is (0/50 before
+DAgger, and DAgger's labels on the policy's own states contradict the demos' there). The task layer moves its
+reference towards the commanded target at a bounded speed through its filter, so the goal is a command it can
+follow; the expert itself commanding its goals succeeded as often as with its timed samples (README, benchmark
+section). Pairs are split by episode into training and validation sets (``val_fraction`` of the episodes, drawn from
+``seed``). Observations are standardised by the training set's mean and standard deviation (stored in the file);
+labels are the env's task actions in [-1, 1]: the first six (hand target, walking velocity) fitted by mean squared
+error through a tanh, the last (``grasp``: > 0 on) by a logistic loss on its sign, which is the command (the expert
+only ever sends +-1). Adam, minibatches, one epoch at a time until ``epochs`` or the time limit; the weights kept
+are those of the epoch with the lowest validation loss.
 
 ``bc_policy.pt`` holds ``format`` (:data:`BC_FORMAT`), ``state_dict``, ``obs_mean``, ``obs_std``, ``hidden``,
 ``obs_size``, ``action_size``, ``action_mode`` ("task"), ``env_id`` and ``dataset`` (where it was trained from);
@@ -33,13 +40,16 @@ from numpy.typing import NDArray
 from g1_locomanip_env.layers import TASK_ACTIONS
 from g1_locomanip_env.observation import OBS_LAYOUT
 
-__all__ = ["BC_FILE", "BC_FORMAT", "BCConfig", "BCPolicy", "dagger_episode", "find_dataset", "load_demos", "train_bc"]
+__all__ = ["BC_FILE", "BC_FORMAT", "LABELS", "BCConfig", "BCPolicy", "dagger_episode", "find_dataset", "load_demos",
+           "train_bc"]
 
 BC_FILE = "bc_policy.pt"
 BC_FORMAT = "g1-locomanip-bc-1"
 _OBS_SIZE = sum(size for size, _ in OBS_LAYOUT.values())
 _ACT_SIZE = len(TASK_ACTIONS)
 _GRASP = TASK_ACTIONS.index("grasp")
+#: BC's label choices -> the info key DAgger labels with ("action": what the expert sent)
+LABELS = {"goal": "expert_goal_action", "action": "expert_action"}
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -71,6 +81,8 @@ class BCConfig:
     dagger_epochs: int = 15
     dagger_seed: int = 3_000_000
     workers: int = 2
+    #: what the policy learns to output: "goal" (the info's ``expert_goal_action``) or "action" (the command sent)
+    labels: str = "goal"
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "dataset", Path(self.dataset))
@@ -92,6 +104,8 @@ class BCConfig:
             raise ValueError(f"BCConfig.weight_decay (--weight-decay) must be >= 0, got {self.weight_decay!r}")
         if not 0 <= self.val_fraction < 1:
             raise ValueError(f"BCConfig.val_fraction (--val-fraction) must be in [0, 1), got {self.val_fraction!r}")
+        if self.labels not in LABELS:
+            raise ValueError(f"BCConfig.labels (--labels) must be one of {list(LABELS)}, got {self.labels!r}")
         if self.max_episodes is not None and (not isinstance(self.max_episodes, int) or self.max_episodes < 1):
             raise ValueError(f"BCConfig.max_episodes (--max-episodes) must be an integer >= 1, "
                              f"got {self.max_episodes!r}")
@@ -118,11 +132,12 @@ def find_dataset(path: Path, dataset_id: str | None = None):
     return minari.MinariDataset(candidates[0])
 
 
-def load_demos(dataset, *, successful_only: bool = True, max_episodes: int | None = None
+def load_demos(dataset, *, successful_only: bool = True, max_episodes: int | None = None, labels: str = "action"
                ) -> tuple[NDArray[np.float32], NDArray[np.float32], NDArray[np.int64], dict[str, Any]]:
-    """The (observation, action) pairs of a task-mode dataset's episodes: ``obs`` (N, 88), ``actions`` (N, 7),
-    ``episode`` (N,) the episode index of each pair, and ``info`` (episodes used, skipped, env id). Raises
-    ``ValueError`` for a dataset of another action mode or with no usable episode."""
+    """The (observation, label) pairs of a task-mode dataset's episodes: ``obs`` (N, 88), ``actions`` (N, 7) (the
+    actions sent, or with ``labels="goal"`` the infos' ``expert_goal_action`` at the same states), ``episode`` (N,)
+    the episode index of each pair, and ``info`` (episodes used, skipped, env id). Raises ``ValueError`` for a
+    dataset of another action mode, without the goal labels asked for, or with no usable episode."""
     meta = dataset.storage.metadata
     mode = meta.get("action_mode")
     if mode != "task":
@@ -138,7 +153,13 @@ def load_demos(dataset, *, successful_only: bool = True, max_episodes: int | Non
     obs, act, ep = [], [], []
     for k, episode in enumerate(dataset.iterate_episodes(keep)):
         o = np.asarray(episode.observations, dtype=np.float32)[:-1]
-        a = np.asarray(episode.actions, dtype=np.float32)
+        if labels == "goal":
+            if LABELS["goal"] not in episode.infos:
+                raise ValueError(f"episode {keep[k]} has no {LABELS['goal']!r} info (a dataset collected before it "
+                                 f"existed): collect it again, or train on the actions sent with --labels action")
+            a = np.asarray(episode.infos[LABELS["goal"]], dtype=np.float32)[:-1]  # entry t: the state before step t
+        else:
+            a = np.asarray(episode.actions, dtype=np.float32)
         if o.shape[1:] != (_OBS_SIZE,) or a.shape[1:] != (_ACT_SIZE,):
             raise ValueError(f"episode {keep[k]}: observations {o.shape}, actions {a.shape}; expected (T, "
                              f"{_OBS_SIZE}) and (T, {_ACT_SIZE})")
@@ -283,8 +304,8 @@ _WORKER: dict[str, Any] = {}  # a rollout worker's policy and env, kept across i
 
 def dagger_episode(job: dict[str, Any], report) -> dict[str, Any]:
     """One DAgger episode (a :func:`g1_locomanip_env.parallel.run_parallel` job: ``policy`` file, ``env`` config
-    of the dataset, scene ``seed``): the policy acts; every state it visits is labelled with the expert's command
-    there. Stops where the episode ends or the expert's state machine (the task-mode monitor) gives up: past
+    of the dataset, scene ``seed``, ``labels`` as :attr:`BCConfig.labels`): the policy acts; every state it visits
+    is labelled with the expert's command there (its goal, or what it would send). Stops where the episode ends or the expert's state machine (the task-mode monitor) gives up: past
     FAILED its command is not a demonstration."""
     import gymnasium as gym
 
@@ -299,13 +320,14 @@ def dagger_episode(job: dict[str, Any], report) -> dict[str, Any]:
         _WORKER.update(policy_path=job["policy"], policy=BCPolicy.load(job["policy"]))
     env, policy = _WORKER["env"], _WORKER["policy"]
     obs, info = env.reset(seed=job["seed"])
-    label = env.unwrapped.expert_task_action()
+    key = LABELS[job.get("labels", BCConfig.labels)]
+    label = info[key]
     observations, labels, done_steps = [], [], 0
     while info.get("phase") != "FAILED":
         observations.append(obs)
         labels.append(label)
         obs, _, terminated, truncated, info = env.step(policy.act_batch(obs[None])[0])
-        label = info["expert_action"]
+        label = info[key]
         done_steps += 1
         if done_steps % 100 == 0:
             report(100)
@@ -331,7 +353,7 @@ def train_bc(config: BCConfig, *, log=print) -> dict[str, Any]:
     torch.set_num_threads(1)
     dataset = find_dataset(config.dataset, config.dataset_id)
     obs, act, ep, info = load_demos(dataset, successful_only=config.successful_only,
-                                    max_episodes=config.max_episodes)
+                                    max_episodes=config.max_episodes, labels=config.labels)
     if config.env_id is not None and info["env_id"] != config.env_id:
         raise ValueError(f"--env {config.env_id}: the dataset was collected on {info['env_id']}")
     env_config = info.pop("env_config")
@@ -365,7 +387,7 @@ def train_bc(config: BCConfig, *, log=print) -> dict[str, Any]:
         path = config.out / "dagger" / f"policy_round{r - 1}.pt"
         policy.save(path)
         seeds = [config.dagger_seed + (r - 1) * config.dagger_episodes + k for k in range(config.dagger_episodes)]
-        jobs = [{"policy": str(path), "env": env_config, "seed": s} for s in seeds]
+        jobs = [{"policy": str(path), "env": env_config, "seed": s, "labels": config.labels} for s in seeds]
 
         def done(job, result, n, r=r, total=config.dagger_episodes):
             echo(f"  DAgger round {r} [{n:2d}/{total}] seed {result['seed']} "

@@ -80,7 +80,9 @@ placed), ``placement_error_m``, ``qp_status`` (last tick's solver status, "none"
 ``qp_iterations`` (summed over the step's ticks), ``qp_failures`` (this step), ``qp_failures_total`` (episode),
 ``qp_fallback`` (last failed tick's fallback, or "none"), ``qp_cold_resolve_total``, ``qp_balance_only_total``,
 ``qp_hold_last_tau_total`` (episode: the ticks each fallback level answered, :data:`controllers.qp.FALLBACKS`),
-``expert_action`` (the scripted expert's command as a task-mode action, float32 (7,)), ``reward_<term>``. With
+``expert_action`` (the scripted expert's command as a task-mode action, float32 (7,)), ``expert_goal_action``
+(the same with the hand's target at the end of the expert's present path segment rather than the timed sample
+along it: what a learner can tell from the state; behaviour cloning's label), ``reward_<term>``. With
 ``qp_timing=True`` also ``qp_solve_ms`` (mean of the step's solver times; 0 in torque mode) and
 ``qp_solve_ms_max``: off by default, because wall-clock times differ from run to run and the info of a step must
 be a function of the seed and the actions (Gymnasium's checker tests exactly that).
@@ -416,9 +418,10 @@ class G1LocoManipEnv(gym.Env):
             self._viewer.close()
         self.sim.close()
 
-    def expert_task_action(self) -> NDArray[np.float32]:
-        """The scripted expert's present command as a task-mode action (privileged: from the simulator state)."""
-        return self.layer.expert_action()
+    def expert_task_action(self, goal: bool = False) -> NDArray[np.float32]:
+        """The scripted expert's present command as a task-mode action (privileged: from the simulator state);
+        ``goal``: the info's ``expert_goal_action`` (the hand's target at its path segment's end)."""
+        return self.layer.expert_goal_action() if goal else self.layer.expert_action()
 
     # ------------------------------------------------------------------ step pipeline
     def _check_action(self, action: NDArray[np.floating]) -> NDArray[np.float64]:
@@ -459,6 +462,7 @@ class G1LocoManipEnv(gym.Env):
             "qp_fallback": record.fallback,
             **{f"qp_{level}_total": int(n) for level, n in self._qp_fallbacks.items()},
             "expert_action": self.layer.expert_action(),
+            "expert_goal_action": self.layer.expert_goal_action(),
             **{f"reward_{name}": float(value) for name, value in terms.items()},
         }
         if self.qp_timing:

@@ -235,6 +235,14 @@ class _Layer:
         """The scripted expert's present command as a task-mode action (the model updated at the present state)."""
         return encode_task_action(self.sim, self.command, self.walk_goal, self.ranges)
 
+    def expert_goal_action(self) -> NDArray[np.float32]:
+        """:meth:`expert_action` with the hand's target at the end of its present path segment instead of the
+        timed sample along it (:meth:`LocoManipStateMachine.hand_goal`): a function of the state, for learners."""
+        cmd = self.command
+        if cmd is not None and cmd.hand is not None:
+            cmd = replace(cmd, hand=self.fsm.hand_goal(self.sim.time))
+        return encode_task_action(self.sim, cmd, self.walk_goal, self.ranges)
+
 
 class ResidualLayer(_Layer):
     """The expert ticks every physics step; the action shifts its references through the governor (module

@@ -26,7 +26,8 @@ Contents of an episode of T steps (``ep = ds[i]``, episodes in seed order):
   the env runs the expert itself; task and torque modes: the expert's actions); ``rewards`` (T,) float64 (the
   sum of the ``reward_*`` infos); ``terminations``, ``truncations`` (T,) bool.
 * ``infos``: every key of the env's info, T+1 entries each (entry 0 is ``reset``'s info, entry t+1 that of step
-  t): ``expert_action`` (T+1, 7) float32 (the expert's command as a task-mode action), the QP diagnostics
+  t): ``expert_action`` (T+1, 7) float32 (the expert's command as a task-mode action), ``expert_goal_action``
+  (T+1, 7) (the same with the hand's target at its path segment's end: behaviour cloning's label), the QP diagnostics
   (``qp_status``, ``qp_iterations``, ``qp_failures``, ``qp_failures_total``, ``qp_fallback``; and ``qp_solve_ms``,
   ``qp_solve_ms_max``: the env is made with ``qp_timing=True`` where it has that argument, so these wall-clock
   times differ from run to run), ``phase``, ``phase_index``, ``reward_*``, ...

@@ -8,11 +8,13 @@ action, fitted to a Minari dataset of ``scripts/collect_demos.py --action-mode t
 Trains on the dataset's successful episodes (``--all-episodes``: every one), a tenth of them held out for the
 validation loss (the weights kept are the best epoch's), for ``--epochs``, on one CPU thread. Then DAgger (Ross,
 Gordon and Bagnell 2011): ``--dagger-rounds`` times the policy runs ``--dagger-episodes`` episodes (on
-``--workers`` processes), every state it visits is labelled with the scripted expert's command there (the env's
-``expert_action``: the state machine observes the task-mode episode), the states join the data and the fit goes
-on for ``--dagger-epochs``. Plain cloning drifts off the demonstrated states and fails (0/50: the hand stops short
-of the grasp, README); DAgger's labels are on the states the policy itself reaches. Everything, rollouts included,
-stops at ``--time-limit-minutes``.
+``--workers`` processes), every state it visits is labelled with the scripted expert's command there (the state
+machine observes the task-mode episode), the states join the data and the fit goes on for ``--dagger-epochs``.
+Plain cloning drifts off the demonstrated states; DAgger's labels are on the states the policy itself reaches.
+The labels (``--labels``): by default the expert's goals (the info's ``expert_goal_action``: the hand's target at
+the end of its present path segment, a function of the state); ``action``, the commands it sent, whose hand
+target is a timed sample along the segment (a policy fitted to those stalled the hand short of the grasp, README).
+Everything, rollouts included, stops at ``--time-limit-minutes``.
 Writes ``OUT/bc_policy.pt``, ``OUT/summary.json`` (data, config, the loss per epoch) and ``OUT/loss.png``. The
 library behind it is ``g1_locomanip_env.bc`` (its docstring: the losses, the file's contents).
 """
@@ -27,7 +29,7 @@ import argparse  # noqa: E402
 import sys  # noqa: E402
 from pathlib import Path  # noqa: E402
 
-from g1_locomanip_env.bc import BCConfig, train_bc  # noqa: E402
+from g1_locomanip_env.bc import LABELS, BCConfig, train_bc  # noqa: E402
 from g1_locomanip_env.cli import non_negative_int, positive_float, positive_int, write_json  # noqa: E402
 
 
@@ -79,6 +81,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--max-episodes", type=positive_int("--max-episodes"), default=None,
                         help="use at most this many (successful) episodes, in dataset order (default: all)")
     parser.add_argument("--all-episodes", action="store_true", help="train on failed episodes too")
+    parser.add_argument("--labels", choices=list(LABELS), default=d.labels,
+                        help="goal (default): the expert's command with the hand's target at the end of its present "
+                             "path segment (info expert_goal_action: a function of the state); action: the command "
+                             "it sent (a timed sample along the segment)")
     parser.add_argument("--seed", type=non_negative_int("--seed"), default=d.seed, help="default 0")
     parser.add_argument("--env", default=None, metavar="ID",
                         help="the task the dataset must have been collected on (default: any; evaluate with "
@@ -104,7 +110,8 @@ def main(argv: list[str] | None = None) -> int:
                           batch_size=args.batch_size, learning_rate=args.learning_rate,
                           successful_only=not args.all_episodes, max_episodes=args.max_episodes, seed=args.seed,
                           env_id=args.env, dagger_rounds=args.dagger_rounds, dagger_episodes=args.dagger_episodes,
-                          dagger_epochs=args.dagger_epochs, dagger_seed=args.dagger_seed, workers=args.workers)
+                          dagger_epochs=args.dagger_epochs, dagger_seed=args.dagger_seed, workers=args.workers,
+                          labels=args.labels)
         summary = train_bc(config)
     except ValueError as exc:
         parser.error(str(exc))

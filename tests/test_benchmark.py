@@ -217,7 +217,7 @@ def test_bc_round_trip_on_a_tiny_dataset(tiny_task_dataset, tmp_path):
 
 
 def test_dagger_labels_the_policys_own_states_with_the_experts_command(tiny_task_dataset, tmp_path):
-    """A DAgger round adds the states the policy visits, each labelled with the expert's command at that state
+    """A DAgger round adds the states the policy visits, each labelled with the expert's goal command at that state
     (replayed here step by step), and the fit goes on over demos and those states."""
     summary = train_bc(BCConfig(dataset=tiny_task_dataset, out=tmp_path, epochs=2, successful_only=False,
                                 hidden=(32,), val_fraction=0.0, dagger_rounds=1, dagger_episodes=2, dagger_epochs=2,
@@ -233,10 +233,28 @@ def test_dagger_labels_the_policys_own_states_with_the_experts_command(tiny_task
     obs, _ = env.reset(seed=7)
     for t in range(30):
         np.testing.assert_array_equal(result["obs"][t], obs)
-        np.testing.assert_array_equal(result["labels"][t], env.unwrapped.expert_task_action())
+        np.testing.assert_array_equal(result["labels"][t], env.unwrapped.expert_task_action(goal=True))
         obs, *_ = env.step(policy.act_batch(obs[None])[0])
     env.close()
+    sent = dagger_episode({"policy": str(round0), "env": env_config("task", True, 30), "seed": 7, "labels": "action"},
+                          lambda n: None)
+    np.testing.assert_array_equal(sent["obs"], result["obs"])  # the same states, the commands sent as labels
+    assert not np.array_equal(sent["labels"], result["labels"])
 
+
+def test_bc_goal_labels_are_the_demos_goal_infos(tiny_task_dataset):
+    """``labels="goal"``: each observation's label is the info of the same state (entry t: reset's or the previous
+    step's), the expert's command with the hand's target at its path segment's end; the walking and grasp channels
+    are the command's."""
+    dataset = find_dataset(tiny_task_dataset)
+    obs, goal, ep, _ = load_demos(dataset, successful_only=False, labels="goal")
+    obs2, sent, _, _ = load_demos(dataset, successful_only=False, labels="action")
+    np.testing.assert_array_equal(obs, obs2)
+    first = next(dataset.iterate_episodes([0]))
+    np.testing.assert_array_equal(goal[ep == 0], first.infos["expert_goal_action"][:-1])
+    np.testing.assert_array_equal(sent[ep == 0], first.actions)
+    np.testing.assert_array_equal(goal[:, 3:], sent[:, 3:])
+    assert np.abs(goal[:, :3] - sent[:, :3]).max() > 0.01  # the hand's path under way: its end is ahead
 
 def test_bc_errors_name_the_problem(tiny_task_dataset, tmp_path):
     residual = tmp_path / "residual"

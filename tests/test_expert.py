@@ -134,6 +134,30 @@ def test_hand_references_are_continuous():
     assert steps.max() < 0.01  # 1 cm per 10 ms tick at most
 
 
+def test_hand_goal_is_the_present_segments_end():
+    """The reach goes to the pre-grasp pose, then down to the grasp pose: while each segment is under way the goal
+    is its end, at rest, whatever the time along it (the timed sample is not); with the hand off, no goal."""
+    fsm, world = LocoManipStateMachine(GEOMETRY), _KinematicWorld()
+    seen = {}
+
+    def record(w):
+        if fsm.phase is Phase.REACH and fsm.hand_path is not None:
+            goal = fsm.hand_goal(w.t)
+            seen.setdefault(tuple(np.round(goal.position, 9)), []).append(w.t)
+            assert not goal.velocity.any() and not goal.acceleration.any()
+
+    _run(fsm, world, before=record)
+    assert fsm.phase is Phase.DONE
+    c = fsm.config
+    grasp = fsm.grasp_position()
+    ends = sorted(seen, key=lambda k: min(seen[k]))
+    assert len(ends) == 2  # two goals over the reach: pre-grasp, then grasp
+    np.testing.assert_allclose(ends[1], grasp, atol=1e-9)
+    assert ends[0][2] > grasp[2] + 0.5 * c.pregrasp_height_m  # above it first
+    assert max(seen[ends[0]]) - min(seen[ends[0]]) > 0.5 * c.reach_s  # held over the segment
+    assert LocoManipStateMachine(GEOMETRY).hand_goal(0.0) is None  # not started: the hand task is off
+
+
 @pytest.mark.parametrize(
     "phase, stall",
     [

@@ -229,6 +229,18 @@ class _HandPath:
     def end(self) -> NDArray[np.float64]:
         return self.segments[-1].end[0]
 
+    def segment_end(self, t: float) -> HandCommand:
+        """Where the segment under way at ``t`` ends (the last one's end after the path), at rest."""
+        tau = t - self.t0
+        for seg in self.segments:
+            if tau <= seg.duration or seg is self.segments[-1]:
+                p, R = seg.end
+                zero = np.zeros(3)
+                return HandCommand(np.array(p, dtype=float), np.array(R, dtype=float), zero, zero, zero, zero,
+                                   frame=self.frame, point=self.point)
+            tau -= seg.duration
+        raise AssertionError("unreachable")
+
     def sample(self, t: float) -> HandCommand:
         tau = t - self.t0
         for seg in self.segments:
@@ -487,6 +499,16 @@ class LocoManipStateMachine:
             hand = self._path.sample(t)
         payload = self.weld and weld_engaged
         return FsmCommand(self.phase, hand, walking, goal, self.weld, payload, self.failure_reason)
+
+    def hand_goal(self, t: float) -> HandCommand | None:
+        """Where the hand's present path segment goes, at rest (None when the hand is off): a function of the state
+        the segment started from, where :meth:`command`'s timed sample also depends on the time since. In PLACE's
+        press, past the descent, the press reference itself (it has no end: it moves until the object rests)."""
+        if self._path is None:
+            return None
+        if self.phase is Phase.PLACE and t - self._path.t0 > self._path.duration:
+            return self._place_reference(t)
+        return self._path.segment_end(t)
 
     def _place_reference(self, t: float) -> HandCommand:
         """The object's centre descends to the clearance above the target, then is pressed down slowly until the

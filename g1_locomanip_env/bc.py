@@ -305,8 +305,8 @@ _WORKER: dict[str, Any] = {}  # a rollout worker's policy and env, kept across i
 def dagger_episode(job: dict[str, Any], report) -> dict[str, Any]:
     """One DAgger episode (a :func:`g1_locomanip_env.parallel.run_parallel` job: ``policy`` file, ``env`` config
     of the dataset, scene ``seed``, ``labels`` as :attr:`BCConfig.labels`): the policy acts; every state it visits
-    is labelled with the expert's command there (its goal, or what it would send). Stops where the episode ends or the expert's state machine (the task-mode monitor) gives up: past
-    FAILED its command is not a demonstration."""
+    is labelled with the expert's command there (its goal, or what it would send). Stops where the episode ends or
+    the expert's state machine (the task-mode monitor) gives up: past FAILED its command is not a demonstration."""
     import gymnasium as gym
 
     key = json.dumps(job["env"], sort_keys=True)

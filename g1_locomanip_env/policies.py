@@ -4,7 +4,8 @@
     policy = make_policy(spec)                         # reset(env, seed), act(obs, info)
 
 * ``expert``: :class:`~g1_locomanip_env.ScriptedExpert` (in residual mode the zero residual: the env runs the
-  expert itself);
+  expert itself); ``expert_goal`` (task mode only): the expert commanding the ends of its hand path segments
+  (``ScriptedExpert(goals=True)``: behaviour cloning's labels);
 * ``zero``: the zero action (in task mode: the hand commanded to the centre of its box, no walking, no grasp);
 * ``random``: uniform actions in [-1, 1], from a generator seeded by the episode's seed;
 * the stress policies (``scripts/stress_actions.py``; :data:`STRESS_POLICIES`, seeded by the episode's seed):
@@ -60,7 +61,7 @@ __all__ = [
     "vecnormalize_for",
 ]
 
-BUILTIN_POLICIES = ("expert", "zero", "random")
+BUILTIN_POLICIES = ("expert", "expert_goal", "zero", "random")
 #: the stress-test policies (``scripts/stress_actions.py``) and their parameters with defaults
 STRESS_POLICIES: dict[str, dict[str, float]] = {
     "bangbang": {"switch_every": 5},
@@ -131,6 +132,11 @@ class _Expert:
 
     def act(self, obs: NDArray[np.float32], info: dict[str, Any]) -> NDArray[np.float32]:
         return self._expert.act(obs, info)
+
+
+class _ExpertGoal(_Expert):
+    def reset(self, env: gym.Env, seed: int) -> None:
+        self._expert = ScriptedExpert(env, goals=True)
 
 
 class _Zero:
@@ -261,7 +267,7 @@ def make_policy(spec: PolicySpec) -> Policy:
     if spec.kind in STRESS_POLICIES:
         cls = {"bangbang": _BangBang, "ou": _OrnsteinUhlenbeck, "noise": _NoisyExpert}[spec.kind]
         return cls(**spec.param_values)
-    return {"expert": _Expert, "zero": _Zero, "random": _Random}[spec.kind]()
+    return {"expert": _Expert, "expert_goal": _ExpertGoal, "zero": _Zero, "random": _Random}[spec.kind]()
 
 
 # ---------------------------------------------------------------------------------------------------- models
@@ -405,6 +411,8 @@ def is_rllib_checkpoint(path: str | Path) -> bool:
 def policy_spec(name: str, action_mode: str = "residual", algo: str = "auto") -> PolicySpec:
     """The :class:`PolicySpec` of a name :func:`resolve_policy` accepts (a model is loaded and checked)."""
     name = resolve_policy(name)
+    if name == "expert_goal" and action_mode != "task":
+        raise ValueError(f"expert_goal acts in task mode (--action-mode task), not {action_mode!r}")
     if name in BUILTIN_POLICIES:
         return PolicySpec(kind=name)
     if is_rllib_checkpoint(Path(name)):

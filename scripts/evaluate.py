@@ -7,7 +7,8 @@ comparison table, one JSON block per policy, the markdown table (``--markdown``)
         --seed 5000 --workers 2 --json out/eval_heavy.json --markdown out/eval_heavy.md
     python scripts/evaluate.py --action-mode task --policy expert out/bc/bc_policy.pt --episodes 50 --seed 5000
 
-Policies: ``expert`` (the scripted expert, ``ScriptedExpert``; in residual mode the zero residual), ``zero`` (the
+Policies: ``expert`` (the scripted expert, ``ScriptedExpert``; in residual mode the zero residual), ``expert_goal``
+(task mode: the expert commanding the ends of its hand path segments, behaviour cloning's labels), ``zero`` (the
 zero action), ``random`` (uniform actions in [-1, 1], seeded by the episode's seed) or the path of a
 stable-baselines3 model saved by ``scripts/train_residual.py`` (``model.zip``, a checkpoint ``*_N_steps.zip``, or
 the run directory holding ``model.zip``; PPO or SAC, read from the zip unless ``--algo`` says; deterministic
@@ -79,7 +80,8 @@ def main(argv: list[str] | None = None) -> int:
     d = EvalConfig()  # the defaults
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--policy", nargs="+", type=argtype(resolve_policy, "--policy"), required=True,
-                        metavar="POLICY", help="one or more of expert, zero, random, or a model zip / run directory")
+                        metavar="POLICY", help="one or more of expert, expert_goal (task mode), zero, random, or a "
+                                               "model zip / run directory, an RLlib checkpoint, a BC policy")
     parser.add_argument("--episodes", type=positive_int("--episodes"), default=10,
                         help="episodes per policy (default 10)")
     parser.add_argument("--seed", type=non_negative_int("--seed"), default=0,
@@ -112,6 +114,8 @@ def main(argv: list[str] | None = None) -> int:
     labels = list(dict.fromkeys(args.policy))  # a policy named twice is evaluated once
     specs: dict[str, PolicySpec] = {}
     for label in labels:
+        if label == "expert_goal" and args.action_mode != "task":
+            parser.error("--policy expert_goal: the expert's goal commands are task actions (--action-mode task)")
         if label in BUILTIN_POLICIES:
             specs[label] = PolicySpec(kind=label)
             continue

@@ -95,6 +95,8 @@ def main(argv: list[str] | None = None) -> int:
         residual_scales = residual_scales_from_args(args)
     except ValueError as exc:
         parser.error(str(exc))
+    if args.policy == "expert_goal" and args.action_mode != "task":
+        parser.error("--policy expert_goal: the expert's goal commands are task actions (--action-mode task)")
     if args.policy in BUILTIN_POLICIES:
         spec = PolicySpec(kind=args.policy)
     else:

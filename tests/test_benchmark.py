@@ -21,6 +21,7 @@ from g1_locomanip_env.evaluation import EvalConfig, add_comparisons, compare, ma
 from g1_locomanip_env.policies import PolicySpec, make_policy, policy_spec, resolve_policy
 from g1_locomanip_env.rl import make_env
 from g1_locomanip_env.rollout import rollout
+from g1_locomanip_env.scripted import ScriptedExpert
 from g1_locomanip_env.stats import mcnemar_exact, two_proportion_test, wilson_interval
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -240,6 +241,25 @@ def test_dagger_labels_the_policys_own_states_with_the_experts_command(tiny_task
                           lambda n: None)
     np.testing.assert_array_equal(sent["obs"], result["obs"])  # the same states, the commands sent as labels
     assert not np.array_equal(sent["labels"], result["labels"])
+
+
+def test_the_expert_goal_policy_acts_in_task_mode_only(tmp_path):
+    env = gym.make("G1LocoManip-v0", action_mode="task", randomize_scene=False, max_episode_steps=40)
+    policy = make_policy(policy_spec("expert_goal", action_mode="task"))
+    obs, info = env.reset(seed=0)
+    policy.reset(env, 0)
+    for _ in range(40):
+        a = policy.act(obs, info)
+        np.testing.assert_array_equal(a, info["expert_goal_action"])
+        obs, _, _, _, info = env.step(a)
+    env.close()
+    with pytest.raises(ValueError, match="expert_goal acts in task mode"):
+        policy_spec("expert_goal", action_mode="residual")
+    with pytest.raises(ValueError, match="goals=True needs action_mode 'task'"):
+        ScriptedExpert(gym.make("G1LocoManip-v0"), goals=True)
+    out = subprocess.run([sys.executable, str(ROOT / "scripts" / "evaluate.py"), "--policy", "expert_goal",
+                          "--episodes", "1"], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 2 and "--action-mode task" in out.stderr
 
 
 def test_bc_goal_labels_are_the_demos_goal_infos(tiny_task_dataset):

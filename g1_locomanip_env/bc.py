@@ -17,8 +17,10 @@ section). Pairs are split by episode into training and validation sets (``val_fr
 ``seed``). Observations are standardised by the training set's mean and standard deviation (stored in the file);
 labels are the env's task actions in [-1, 1]: the first six (hand target, walking velocity) fitted by mean squared
 error through a tanh, the last (``grasp``: > 0 on) by a logistic loss on its sign, which is the command (the expert
-only ever sends +-1). Adam, minibatches, one epoch at a time until ``epochs`` or the time limit; the weights kept
-are those of the epoch with the lowest validation loss.
+only ever sends +-1); each pair weighted by the inverse frequency of its state-machine phase (``phase_balanced``:
+a 2 s reach, where the hand must end within the 3 cm grasp gate, weighs as much as a 10 s walk). Adam,
+minibatches, one epoch at a time until ``epochs`` or the time limit; the weights kept are those of the epoch with the
+lowest validation loss.
 
 ``bc_policy.pt`` holds ``format`` (:data:`BC_FORMAT`), ``state_dict``, ``obs_mean``, ``obs_std``, ``hidden``,
 ``obs_size``, ``action_size``, ``action_mode`` ("task"), ``env_id`` and ``dataset`` (where it was trained from);
@@ -38,10 +40,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from g1_locomanip_env.layers import TASK_ACTIONS
-from g1_locomanip_env.observation import OBS_LAYOUT
+from g1_locomanip_env.observation import OBS_LAYOUT, OBS_SLICES
 
 __all__ = ["BC_FILE", "BC_FORMAT", "LABELS", "BCConfig", "BCPolicy", "dagger_episode", "find_dataset", "load_demos",
-           "train_bc"]
+           "phase_weights", "train_bc"]
 
 BC_FILE = "bc_policy.pt"
 BC_FORMAT = "g1-locomanip-bc-1"
@@ -83,6 +85,8 @@ class BCConfig:
     workers: int = 2
     #: what the policy learns to output: "goal" (the info's ``expert_goal_action``) or "action" (the command sent)
     labels: str = "goal"
+    #: weigh each pair by the inverse frequency of its state-machine phase (:func:`phase_weights`), validation too
+    phase_balanced: bool = True
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "dataset", Path(self.dataset))
@@ -246,13 +250,34 @@ class BCPolicy:
         return cls(net, d["obs_mean"].numpy(), d["obs_std"].numpy(), meta)
 
 
-def _loss(net_out, target):
+def _loss(net_out, target, weight=None):
+    """(loss, continuous channels' mean squared error, grasp logistic loss), each pair weighted by ``weight``
+    (None: equally)."""
     import torch
 
     y = net_out
-    cont = torch.mean((torch.tanh(y[:, :_GRASP]) - target[:, :_GRASP]) ** 2)
-    grasp = torch.nn.functional.binary_cross_entropy_with_logits(y[:, _GRASP], (target[:, _GRASP] > 0).float())
+    cont = torch.mean((torch.tanh(y[:, :_GRASP]) - target[:, :_GRASP]) ** 2, dim=1)
+    grasp = torch.nn.functional.binary_cross_entropy_with_logits(y[:, _GRASP], (target[:, _GRASP] > 0).float(),
+                                                                 reduction="none")
+    if weight is None:
+        cont, grasp = cont.mean(), grasp.mean()
+    else:
+        cont, grasp = (weight * cont).sum() / weight.sum(), (weight * grasp).sum() / weight.sum()
     return cont + 0.1 * grasp, cont, grasp
+
+
+def phase_weights(obs: NDArray[np.float32], reference: NDArray[np.float32] | None = None) -> NDArray[np.float32]:
+    """Per pair, the inverse of how often its state-machine phase (the observation's one-hot) occurs in
+    ``reference`` (default ``obs``), scaled to mean 1 over the reference: every phase weighs the same in the loss
+    however long it lasts (a 2 s reach against a 10 s walk)."""
+    ref = obs if reference is None else reference
+    phase_of = OBS_SLICES["phase"]
+    counts = np.bincount(ref[:, phase_of].argmax(axis=1), minlength=phase_of.stop - phase_of.start).astype(float)
+    present = counts > 0
+    w_phase = np.zeros_like(counts)
+    w_phase[present] = len(ref) / (present.sum() * counts[present])
+    w = w_phase[obs[:, phase_of].argmax(axis=1)]
+    return np.where(w > 0, w, 1.0).astype(np.float32)  # a phase absent from the reference: weight 1
 
 
 def _fit(policy: BCPolicy, opt, data: tuple, epochs: int, config: BCConfig, g, t0: float, deadline: float | None,
@@ -263,7 +288,7 @@ def _fit(policy: BCPolicy, opt, data: tuple, epochs: int, config: BCConfig, g, t
     import torch
 
     net = policy.net
-    x, y, xv, yv = data
+    x, y, xv, yv, w, wv = data
     rows: list[dict[str, float]] = []
     best, best_state, stopped = math.inf, None, False
     for epoch in range(1, epochs + 1):
@@ -272,14 +297,14 @@ def _fit(policy: BCPolicy, opt, data: tuple, epochs: int, config: BCConfig, g, t
         total = 0.0
         for start in range(0, len(x), config.batch_size):
             idx = order[start:start + config.batch_size]
-            loss, _, _ = _loss(policy.raw(x[idx]), y[idx])
+            loss, _, _ = _loss(policy.raw(x[idx]), y[idx], None if w is None else w[idx])
             opt.zero_grad()
             loss.backward()
             opt.step()
             total += loss.item() * len(idx)
         net.eval()
         with torch.no_grad():
-            val = _loss(policy.raw(xv), yv) if len(xv) else None
+            val = _loss(policy.raw(xv), yv, wv) if len(xv) else None
         row = {"round": round_, "epoch": epoch, "train_loss": total / len(x), "wall_time_s": time.perf_counter() - t0}
         if val is not None:
             row.update(val_loss=float(val[0]), val_mse=float(val[1]), val_grasp_bce=float(val[2]))
@@ -375,7 +400,11 @@ def train_bc(config: BCConfig, *, log=print) -> dict[str, Any]:
     parts = {"x": [train_obs], "y": [train_act], "xv": [obs[is_val]], "yv": [act[is_val]]}
 
     def data():
-        return tuple(torch.as_tensor(np.concatenate(parts[k])) for k in ("x", "y", "xv", "yv"))
+        x, y, xv, yv = (np.concatenate(parts[k]) for k in ("x", "y", "xv", "yv"))
+        w = wv = None
+        if config.phase_balanced:
+            w, wv = phase_weights(x), phase_weights(xv, reference=x)
+        return tuple(None if a is None else torch.as_tensor(a) for a in (x, y, xv, yv, w, wv))
 
     g = torch.Generator().manual_seed(config.seed)
     curve, best, stopped = _fit(policy, opt, data(), config.epochs, config, g, t0, deadline, log, 0)
@@ -415,7 +444,7 @@ def train_bc(config: BCConfig, *, log=print) -> dict[str, Any]:
         log(f"time limit of {config.time_limit_minutes:g} min reached")
     path = config.out / BC_FILE
     policy.save(path)
-    x, _, xv, _ = data()
+    x, _, xv, *_ = data()
     summary = {"policy": str(path), "config": {k: (str(v) if isinstance(v, Path) else v)
                                                for k, v in asdict(config).items()},
                "data": {**info, "pairs": len(obs), "train_pairs": int(len(x)), "val_pairs": int(len(xv)),

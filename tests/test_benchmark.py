@@ -14,7 +14,16 @@ import numpy as np
 import pytest
 
 from g1_locomanip_env import TASKS, Perturbation
-from g1_locomanip_env.bc import BC_FILE, BCConfig, BCPolicy, dagger_episode, find_dataset, load_demos, train_bc
+from g1_locomanip_env.bc import (
+    BC_FILE,
+    BCConfig,
+    BCPolicy,
+    dagger_episode,
+    find_dataset,
+    load_demos,
+    phase_weights,
+    train_bc,
+)
 from g1_locomanip_env.cli import PERTURB_PRESETS, add_env_arg, add_perturbation_args, perturbation_from_args
 from g1_locomanip_env.demos import CollectRequest, collect, env_config
 from g1_locomanip_env.evaluation import EvalConfig, add_comparisons, compare, markdown_table, merge_results, summarize
@@ -260,6 +269,25 @@ def test_the_expert_goal_policy_acts_in_task_mode_only(tmp_path):
     out = subprocess.run([sys.executable, str(ROOT / "scripts" / "evaluate.py"), "--policy", "expert_goal",
                           "--episodes", "1"], capture_output=True, text=True, timeout=120)
     assert out.returncode == 2 and "--action-mode task" in out.stderr
+
+
+def test_phase_weights_give_every_phase_the_same_weight():
+    from g1_locomanip_env.observation import OBS_SLICES
+
+    start = OBS_SLICES["phase"].start
+    obs = np.zeros((100, 88), dtype=np.float32)
+    obs[:80, start + 1] = 1.0  # a long phase
+    obs[80:95, start + 4] = 1.0
+    obs[95:, start + 6] = 1.0  # a short one
+    w = phase_weights(obs)
+    assert w.mean() == pytest.approx(1.0)
+    for rows in (slice(0, 80), slice(80, 95), slice(95, 100)):
+        assert w[rows].sum() == pytest.approx(100 / 3)
+    held_out = obs[[0, 90, 99, 99]]
+    np.testing.assert_allclose(phase_weights(held_out, reference=obs), w[[0, 90, 99, 99]])
+    unseen = np.zeros((1, 88), dtype=np.float32)
+    unseen[0, start + 9] = 1.0
+    assert phase_weights(unseen, reference=obs)[0] == 1.0
 
 
 def test_bc_goal_labels_are_the_demos_goal_infos(tiny_task_dataset):

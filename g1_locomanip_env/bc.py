@@ -12,15 +12,15 @@ hand's target at a timed sample along the segment, which depends on the time sin
 the state: the observation does not hold that, and a policy fitted to it stalls the hand wherever it is (0/50 before
 DAgger, and DAgger's labels on the policy's own states contradict the demos' there). The task layer moves its
 reference towards the commanded target at a bounded speed through its filter, so the goal is a command it can
-follow; the expert itself commanding its goals succeeded as often as with its timed samples (README, benchmark
-section). Pairs are split by episode into training and validation sets (``val_fraction`` of the episodes, drawn from
-``seed``). Observations are standardised by the training set's mean and standard deviation (stored in the file);
-labels are the env's task actions in [-1, 1]: the first six (hand target, walking velocity) fitted by mean squared
-error through a tanh, the last (``grasp``: > 0 on) by a logistic loss on its sign, which is the command (the expert
-only ever sends +-1); each pair weighted by the inverse frequency of its state-machine phase (``phase_balanced``:
-a 2 s reach, where the hand must end within the 3 cm grasp gate, weighs as much as a 10 s walk). Adam,
-minibatches, one epoch at a time until ``epochs`` or the time limit; the weights kept are those of the epoch with the
-lowest validation loss.
+follow; the expert itself commanding its goals succeeded in 45/50 held-out scenes against 46/50 with its timed
+samples (README, benchmark section). Pairs are split by episode into training and validation sets (``val_fraction``
+of the episodes, drawn from ``seed``). Observations are standardised by the training set's mean and standard
+deviation (stored in the file); labels are the env's task actions in [-1, 1]: the first six (hand target, walking
+velocity) fitted by mean squared error through a tanh, the last (``grasp``: > 0 on) by a logistic loss on its sign,
+which is the command (the expert only ever sends +-1); each pair weighted by the inverse frequency of its
+state-machine phase (``phase_balanced``: a 2 s reach, where the hand must end within the 3 cm grasp gate, weighs as
+much as a 10 s walk). Adam, minibatches, one epoch at a time until ``epochs`` or the time limit; the weights kept
+are those of the epoch with the lowest validation loss.
 
 ``bc_policy.pt`` holds ``format`` (:data:`BC_FORMAT`), ``state_dict``, ``obs_mean``, ``obs_std``, ``hidden``,
 ``obs_size``, ``action_size``, ``action_mode`` ("task"), ``env_id`` and ``dataset`` (where it was trained from);

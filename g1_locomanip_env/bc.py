@@ -17,10 +17,10 @@ samples (README, benchmark section). Pairs are split by episode into training an
 of the episodes, drawn from ``seed``). Observations are standardised by the training set's mean and standard
 deviation (stored in the file); labels are the env's task actions in [-1, 1]: the first six (hand target, walking
 velocity) fitted by mean squared error through a tanh, the last (``grasp``: > 0 on) by a logistic loss on its sign,
-which is the command (the expert only ever sends +-1); each pair weighted by the inverse frequency of its
-state-machine phase (``phase_balanced``: a 2 s reach, where the hand must end within the 3 cm grasp gate, weighs as
-much as a 10 s walk). Adam, minibatches, one epoch at a time until ``epochs`` or the time limit; the weights kept
-are those of the epoch with the lowest validation loss.
+which is the command (the expert only ever sends +-1); with ``phase_balanced`` (off by default: its DAgger rounds
+succeeded less often, README) each pair is weighted by the inverse frequency of its state-machine phase. Adam,
+minibatches, one epoch at a time until ``epochs`` or the time limit; the weights kept are those of the epoch with
+the lowest validation loss.
 
 ``bc_policy.pt`` holds ``format`` (:data:`BC_FORMAT`), ``state_dict``, ``obs_mean``, ``obs_std``, ``hidden``,
 ``obs_size``, ``action_size``, ``action_mode`` ("task"), ``env_id`` and ``dataset`` (where it was trained from);
@@ -86,7 +86,8 @@ class BCConfig:
     #: what the policy learns to output: "goal" (the info's ``expert_goal_action``) or "action" (the command sent)
     labels: str = "goal"
     #: weigh each pair by the inverse frequency of its state-machine phase (:func:`phase_weights`), validation too
-    phase_balanced: bool = True
+    #: (off: measured, its DAgger rounds succeeded in 0, 0, 1 of 20 against 0, 1, 11 without it)
+    phase_balanced: bool = False
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "dataset", Path(self.dataset))

@@ -81,8 +81,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--max-episodes", type=positive_int("--max-episodes"), default=None,
                         help="use at most this many (successful) episodes, in dataset order (default: all)")
     parser.add_argument("--all-episodes", action="store_true", help="train on failed episodes too")
-    parser.add_argument("--no-phase-balance", action="store_true",
-                        help="weigh every pair the same (default: by the inverse frequency of its phase)")
+    parser.add_argument("--phase-balance", action="store_true",
+                        help="weigh each pair by the inverse frequency of its state-machine phase (default: all the "
+                             "same; measured worse: README)")
     parser.add_argument("--labels", choices=list(LABELS), default=d.labels,
                         help="goal (default): the expert's command with the hand's target at the end of its present "
                              "path segment (info expert_goal_action: a function of the state); action: the command "
@@ -113,7 +114,7 @@ def main(argv: list[str] | None = None) -> int:
                           successful_only=not args.all_episodes, max_episodes=args.max_episodes, seed=args.seed,
                           env_id=args.env, dagger_rounds=args.dagger_rounds, dagger_episodes=args.dagger_episodes,
                           dagger_epochs=args.dagger_epochs, dagger_seed=args.dagger_seed, workers=args.workers,
-                          labels=args.labels, phase_balanced=not args.no_phase_balance)
+                          labels=args.labels, phase_balanced=args.phase_balance)
         summary = train_bc(config)
     except ValueError as exc:
         parser.error(str(exc))

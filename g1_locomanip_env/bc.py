@@ -285,14 +285,19 @@ def _fit(policy: BCPolicy, opt, data: tuple, epochs: int, config: BCConfig, g, t
          log, round_: int) -> tuple[list[dict[str, float]], float, bool]:
     """Up to ``epochs`` epochs of minibatch Adam on ``data`` (x, y, x_val, y_val); leaves the weights of the epoch
     with the lowest validation loss (training loss without validation data) in ``policy.net``. Returns the rows of
-    the loss curve, the best loss and whether the deadline (``time.perf_counter()`` value) stopped it."""
+    the loss curve, the best loss and whether the deadline (``time.perf_counter()`` value) stopped it: an epoch does
+    not start when the last one's duration would take it past the deadline."""
     import torch
 
     net = policy.net
     x, y, xv, yv, w, wv = data
     rows: list[dict[str, float]] = []
-    best, best_state, stopped = math.inf, None, False
+    best, best_state, stopped, last_s = math.inf, None, False, 0.0
     for epoch in range(1, epochs + 1):
+        t_epoch = time.perf_counter()
+        if deadline is not None and t_epoch + last_s > deadline:
+            stopped = True
+            break
         net.train()
         order = torch.randperm(len(x), generator=g)
         total = 0.0
@@ -306,7 +311,9 @@ def _fit(policy: BCPolicy, opt, data: tuple, epochs: int, config: BCConfig, g, t
         net.eval()
         with torch.no_grad():
             val = _loss(policy.raw(xv), yv, wv) if len(xv) else None
-        row = {"round": round_, "epoch": epoch, "train_loss": total / len(x), "wall_time_s": time.perf_counter() - t0}
+        last_s = time.perf_counter() - t_epoch
+        row = {"round": round_, "epoch": epoch, "train_loss": total / len(x), "wall_time_s": time.perf_counter() - t0,
+               "epoch_s": last_s}
         if val is not None:
             row.update(val_loss=float(val[0]), val_mse=float(val[1]), val_grasp_bce=float(val[2]))
         rows.append(row)
@@ -316,10 +323,8 @@ def _fit(policy: BCPolicy, opt, data: tuple, epochs: int, config: BCConfig, g, t
         log(f"round {round_} epoch {epoch:3d}  train {row['train_loss']:.5f}" +
             (f"  val {row['val_loss']:.5f} (mse {row['val_mse']:.5f})" if val is not None else "") +
             f"  {row['wall_time_s']:.0f} s")
-        if deadline is not None and time.perf_counter() > deadline:
-            stopped = True
-            break
-    net.load_state_dict(best_state)
+    if best_state is not None:
+        net.load_state_dict(best_state)
     net.eval()
     return rows, best, stopped
 
@@ -368,7 +373,7 @@ def dagger_episode(job: dict[str, Any], report) -> dict[str, Any]:
 def train_bc(config: BCConfig, *, log=print) -> dict[str, Any]:
     """Fit on the demos, then the DAgger rounds; write ``out/bc_policy.pt`` and ``out/summary.json``; returns the
     summary (data, rounds, losses per epoch, wall time). The time limit counts everything (the DAgger rollouts
-    too): a fit stops at it and no round starts after it."""
+    too): no epoch and no round starts that would, at the pace of the last one, end past it."""
     import torch
 
     from g1_locomanip_env.parallel import echo, run_parallel
@@ -411,7 +416,9 @@ def train_bc(config: BCConfig, *, log=print) -> dict[str, Any]:
     curve, best, stopped = _fit(policy, opt, data(), config.epochs, config, g, t0, deadline, log, 0)
     rounds: list[dict[str, Any]] = []
     for r in range(1, config.dagger_rounds + 1):
-        if stopped or (deadline is not None and time.perf_counter() > deadline):
+        # a round (its rollouts, then at least an epoch) starts only if, at the last round's pace, it ends in time
+        need = (rounds[-1]["rollout_wall_time_s"] if rounds else 0.0) + (curve[-1]["epoch_s"] if curve else 0.0)
+        if stopped or (deadline is not None and time.perf_counter() + need > deadline):
             stopped = True
             break
         path = config.out / "dagger" / f"policy_round{r - 1}.pt"

@@ -271,6 +271,19 @@ def test_the_expert_goal_policy_acts_in_task_mode_only(tmp_path):
     assert out.returncode == 2 and "--action-mode task" in out.stderr
 
 
+def test_bc_stops_before_work_that_would_pass_the_time_limit(tiny_task_dataset, tmp_path):
+    """No epoch starts that the last one's pace would take past the limit, and no DAgger round after it."""
+    summary = train_bc(BCConfig(dataset=tiny_task_dataset, out=tmp_path, epochs=10_000, successful_only=False,
+                                hidden=(16,), time_limit_minutes=3.0 / 60, dagger_rounds=3, workers=1),
+                       log=lambda _: None)
+    assert summary["stopped_by_time_limit"] and summary["dagger"] == []
+    assert summary["epochs"] < 10_000 and summary["wall_time_s"] < 3.0 + 2.0
+    if summary["curve"]:  # (none if loading the data took the whole limit)
+        last = summary["curve"][-1]
+        assert last["wall_time_s"] + 2 * last["epoch_s"] > 3.0  # it stopped for want of time, not early
+    assert (tmp_path / BC_FILE).is_file()
+
+
 def test_phase_weights_give_every_phase_the_same_weight():
     from g1_locomanip_env.observation import OBS_SLICES
 

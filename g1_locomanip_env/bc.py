@@ -78,7 +78,7 @@ class BCConfig:
     #: DAgger (Ross et al. 2011): after the fit on the demos, ``dagger_rounds`` times: run the policy for
     #: ``dagger_episodes`` episodes (scene seeds from ``dagger_seed``), label every state it visits with the
     #: expert's command there (the env's ``expert_action``), add them to the data and fit ``dagger_epochs`` more
-    dagger_rounds: int = 4
+    dagger_rounds: int = 8
     dagger_episodes: int = 20
     dagger_epochs: int = 15
     dagger_seed: int = 3_000_000

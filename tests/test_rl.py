@@ -144,7 +144,7 @@ def test_a_file_that_is_not_a_model_is_a_clear_error(tmp_path):
     bad.write_bytes(b"not a zip")
     with pytest.raises(ValueError, match="not a stable-baselines3 model"):
         policy_spec(str(tmp_path))
-    with pytest.raises(ValueError, match="is neither one of expert, zero, random nor a model zip"):
+    with pytest.raises(ValueError, match="is neither one of expert, expert_goal, zero, random nor a model zip"):
         policy_spec("nonsense")
 
 

@@ -192,7 +192,8 @@ def test_view_help():
 @pytest.mark.parametrize("args, message", [
     (["--speed", "0"], "--speed must be a finite number > 0, got '0'"),
     (["--episodes", "0"], "--episodes must be a positive integer"),
-    (["--policy", "no/such/model.zip"], "is neither one of expert, zero, random nor a model zip"),
+    (["--policy", "no/such/model.zip"], "is neither one of expert, expert_goal, zero, random nor a model zip"),
+    (["--policy", "expert_goal"], "expert_goal: the expert's goal commands are task actions"),
     (["--action-mode", "joystick"], "argument --action-mode: invalid choice: 'joystick'"),
     (["--layout", "behind", "--seed", "-1"], "--layout: invalid choice: 'behind'"),
 ])

@@ -86,7 +86,7 @@ class BCConfig:
     #: what the policy learns to output: "goal" (the info's ``expert_goal_action``) or "action" (the command sent)
     labels: str = "goal"
     #: weigh each pair by the inverse frequency of its state-machine phase (:func:`phase_weights`), validation too
-    #: (off: measured, its DAgger rounds succeeded in 0, 0, 1 of 20 against 0, 1, 11 without it)
+    #: (off: measured, its first DAgger rounds succeeded in 0, 0, 1 of 20 against 0, 3, 11 without it)
     phase_balanced: bool = False
 
     def __post_init__(self) -> None:

@@ -123,13 +123,13 @@ class SpeedGait:
 def gait_for_speed(speed_mps: float, dt: float = 0.002) -> SpeedGait:
     """A forward walk at ``speed_mps`` (0 < speed <= :data:`MAX_WALKING_SPEED_MPS`): steps of ``speed * 0.54`` m at
     a 0.54 s cadence (0.45 s single support, 0.09 s double support), against the default gait's 0.16 m per 0.7 s
-    (0.23 m/s). What a faster cadence needs, each measured on the G1 (``run_walk``, 12.5 m forward at 0.46 m/s):
+    (0.23 m/s). What a faster cadence needs, each measured on the G1 (``run_walk``, 12.7 m forward at 0.47 m/s):
 
     * the swinging leg's inertia in the plan (``swing_inertia_compensation``): a 0.5 m swing in 0.45 s accelerates
       the sole at up to 14 m/s^2, which moves the ZMP ~9 cm towards the toe, past the sole's 8.5 cm half-length;
     * ``touchdown_velocity_mps = 0.3``: the swing sole trails its path by 2-9 mm and landed 26-62 ms late (median
       52 ms of a 90 ms double support); arriving moving down, -24 to +46 ms (median 14 ms);
-    * the waist and arms held with posture kp 200 (the default walk's 50): arm drift 2.2 -> 1.0 cm;
+    * the waist and arms held with posture kp 200 (the default walk's 50): arm drift 2.1 -> 1.0 cm;
     * ``ankle_lateral_m = 0.025``: with no push the walk's lateral DCM error swings by +-2.0-2.4 cm each step (the
       CoM's sway lags the plan's) and the stance ankle absorbs it (the ZMP stayed >= 2 mm inside the soles without
       any step adjusted); at the default's 1.5 cm every third landing was shifted ~3.5 cm and the walk fell behind.

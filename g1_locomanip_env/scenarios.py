@@ -423,9 +423,9 @@ def run_walk(
     """Walk ``distance`` m in ``direction`` (in the start frame) while turning ``turn_deg``, stop in double
     support and settle for ``settle_s``. ``step_length`` (m per step) sets the limit for the chosen direction.
     ``speed`` (m/s, forward walks only): the gait, upper-body gains and step adjustment of
-    :func:`~controllers.locomotion.gait_for_speed` instead (with ``step_length``, ``gait`` and ``step_adjustment``
-    left at their defaults). ``upper_body_posture``: the waist's and arms' gains while walking (default
-    :data:`~controllers.locomotion.UPPER_BODY_WALKING_POSTURE`).
+    :func:`~controllers.locomotion.gait_for_speed` instead (``step_length``, ``gait``, ``step_adjustment`` and
+    ``upper_body_posture`` left at their defaults, else a ``ValueError``). ``upper_body_posture``: the waist's and
+    arms' gains while walking (default :data:`~controllers.locomotion.UPPER_BODY_WALKING_POSTURE`).
     The walk is on open floor (:func:`open_floor_scene`). ``pushes`` push the pelvis on the way (random times and
     directions drawn from ``seed``; the JSON lists them).
 
@@ -446,9 +446,10 @@ def run_walk(
     dt = controller.config.dt  # the control period (one QP per tick)
     upper_body = upper_body_posture or UPPER_BODY_WALKING_POSTURE
     if speed is not None:
-        if direction != "forward" or step_length is not None or gait is not None or upper_body_posture is not None:
-            raise ValueError("speed is for forward walks, without step_length, gait or upper_body_posture (it sets "
-                             "them)")
+        if (direction != "forward" or step_length is not None or gait is not None or upper_body_posture is not None
+                or step_adjustment is not STEP_ADJUSTMENT):
+            raise ValueError("speed is for forward walks, without step_length, gait, upper_body_posture or "
+                             "step_adjustment (it sets them)")
         preset = gait_for_speed(speed, dt)
         gait, upper_body, step_adjustment = preset.gait, preset.upper_body_posture, preset.step_adjustment
     gait = gait or GaitConfig(dt=dt)

@@ -75,7 +75,7 @@ def test_gait_for_speed_and_its_errors():
         with pytest.raises(ValueError, match="speed_mps must be in"):
             gait_for_speed(bad)
     for kwargs in ({"direction": "left"}, {"step_length": 0.2}, {"gait": GaitConfig()},
-                   {"upper_body_posture": preset.upper_body_posture}):
+                   {"upper_body_posture": preset.upper_body_posture}, {"step_adjustment": None}):
         with pytest.raises(ValueError, match="speed is for forward walks"):
             run_walk(distance=1.0, speed=0.3, **kwargs)
     with pytest.raises(ValueError, match="touchdown_velocity_mps"):

@@ -37,10 +37,11 @@ from g1_locomanip_env.scene import STAND_KEY, build_model
 
 __all__ = ["RENDER_QUALITIES", "G1Sim"]
 
-#: How frames are drawn: ``"full"``, the floor's reflection and the sun's shadow (MuJoCo's defaults); ``"fast"``,
-#: neither. Software GL (llvmpipe) spends its time on the geometry, the robot's 290k mesh triangles, drawn once per
-#: pass: the shadow map and the reflection are two more passes, and a frame costs ~2.8x as much (768 x 576: 1.31
-#: against 0.47 CPU-s, measured); the frame size matters little.
+#: How frames are drawn: ``"full"``, the floor's reflection, the sun's shadow and 4x multisample anti-aliasing (the
+#: scene's ``offsamples``; MuJoCo's defaults); ``"fast"``, none of them. Software GL (llvmpipe) spends its time on
+#: the geometry, the robot's 290k mesh triangles, drawn once per pass (the shadow map and the reflection are two
+#: more passes), and on the multisampled framebuffer. Measured at 768 x 576 (``scripts/benchmark_render.py``):
+#: ``"fast"`` costs about an eighth of ``"full"`` (CPU 59 against 478 ms per frame on 2026-12-18).
 RENDER_QUALITIES = ("full", "fast")
 
 #: MuJoCo's warnings that it reset the simulation.
@@ -68,7 +69,7 @@ class G1Sim:
         self.config = config or SimConfig()
         self.fall_height_m = float(fall_height_m)
         self.robot = G1WholeBodyModel(armature=self.config.armature)
-        self._renderers: dict[tuple[int, int], mujoco.Renderer] = {}
+        self._renderers: dict[tuple[int, int, str], mujoco.Renderer] = {}
         # read_state's cache: the state of physics step (epoch, time), and the robot revision it was updated at
         self._epoch = 0
         self._state: RobotState | None = None
@@ -255,19 +256,34 @@ class G1Sim:
     def render(self, camera: str = "track", width: int = 640, height: int = 480, *,
                quality: str = "full") -> NDArray[np.uint8]:
         """An RGB frame (height, width, 3) of the present state from ``camera`` (off-screen: ``MUJOCO_GL=egl``),
-        drawn with or without reflection and shadow (``quality``, :data:`RENDER_QUALITIES`)."""
+        drawn with or without reflection, shadow and anti-aliasing (``quality``, :data:`RENDER_QUALITIES`): one cached
+        renderer per size and quality."""
         if camera not in self.cameras:
             raise ValueError(f"camera must be one of {self.cameras}, got {camera!r}")
         if quality not in RENDER_QUALITIES:
             raise ValueError(f"quality must be one of {list(RENDER_QUALITIES)}, got {quality!r}")
-        renderer = self._renderers.get((width, height))
+        renderer = self._renderers.get((width, height, quality))
         if renderer is None:
-            renderer = self._renderers[(width, height)] = mujoco.Renderer(self.model, height=height, width=width)
+            renderer = self._renderers[(width, height, quality)] = self._renderer(width, height, quality, camera)
+        renderer.update_scene(self.data, camera=camera)
+        return renderer.render()
+
+    def _renderer(self, width: int, height: int, quality: str, camera: str) -> mujoco.Renderer:
+        """A renderer of ``quality``, past its first frame: the first frame a new renderer draws is not quite the
+        frame it draws of the same state afterwards (up to 4 grey levels in ~2-5% of the pixels: MuJoCo's /
+        llvmpipe's first-draw set-up), so it draws one and throws it away; every frame returned is a steady one."""
         full = quality == "full"
+        samples = self.model.vis.quality.offsamples
+        self.model.vis.quality.offsamples = samples if full else 0  # read once, when the GL context is made
+        try:
+            renderer = mujoco.Renderer(self.model, height=height, width=width)
+        finally:
+            self.model.vis.quality.offsamples = samples
         renderer.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = full
         renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = full
         renderer.update_scene(self.data, camera=camera)
-        return renderer.render()
+        renderer.render()
+        return renderer
 
     def close(self) -> None:
         """Release the renderers (the simulation itself needs no closing)."""

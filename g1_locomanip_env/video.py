@@ -25,8 +25,8 @@ inflated). Recorded instead:
   arrays, not merely close ones).
 * NOTE: the first frame a new renderer draws is not quite the frame it draws of the same state afterwards (up to 4
   grey levels in ~2-5% of the pixels: MuJoCo's / llvmpipe's first-draw set-up; the second and later draws agree
-  exactly). A worker draws one frame and throws it away before its first chunk, so every frame of a video is a
-  steady-state one, whichever worker drew it; the in-loop recorder's first frame was its renderer's first draw.
+  exactly). :meth:`G1Sim.render` draws one and throws it away when it makes a renderer, so every frame of a video
+  is a steady-state one, whichever worker drew it.
 * Workers are started with ``spawn`` (fresh interpreters: no forked GL or thread state; a ``multiprocessing``
   pool, which can be terminated at once on Ctrl-C) and get chunks of :data:`CHUNK_FRAMES` states; the parent
   keeps at most two chunks per worker in flight, so memory stays at a few chunks of frames whatever the video's
@@ -111,7 +111,6 @@ class _Renderer:
         self.sim = G1Sim(spec.scene, spec.sim)
         if spec.camera not in self.sim.cameras:
             raise ValueError(f"camera must be one of {self.sim.cameras}, got {spec.camera!r}")
-        self.sim.render(spec.camera, spec.width, spec.height, quality=spec.quality)  # thrown away: see the module
 
     def render(self, states: NDArray[np.float64]) -> NDArray[np.uint8]:
         """Frames (n, height, width, 3) of ``states`` (n, nq): ``qpos``, ``mj_forward``, :meth:`G1Sim.render`."""

@@ -23,7 +23,6 @@ def falling_run(tmp_path_factory):
     first frame."""
     sim = G1Sim()
     recorder = StateRecorder(sim, tmp_path_factory.mktemp("video") / "fall.mp4", camera="track", size=SIZE)
-    sim.render("track", *SIZE)  # a renderer's first frame is off (video.py's NOTE): the workers draw one too
     in_loop = []
     for k in range(140):
         recorder.maybe_capture(k)

@@ -215,8 +215,27 @@ def _run_processes(fn: JobFn, jobs: Sequence[Any], workers: int, events: Events,
 # ---------------------------------------------------------------------------------------------------- ray
 #: How many times a Ray task is run again after its worker process died (not after the job raised).
 RAY_RETRIES = 3
-#: A Ray task sends its progress at most this often (s): each report is a round trip to the progress queue.
-_RAY_REPORT_EVERY_S = 0.5
+#: A Ray task posts its progress at most this often (s), and the parent takes it as often (or when a job ends):
+#: each is a call to the progress actor, whose Python process shares the cores with the workers (at a 0.5 s
+#: report and a 0.2 s poll through ``ray.util.queue.Queue``, the actor and the parent took ~8% of a core here).
+_RAY_REPORT_EVERY_S = 1.0
+_RAY_POLL_S = 1.0
+
+
+class _ProgressBoard:
+    """The Ray backend's progress actor: the running step total of each job (``post``, by the tasks, fire and
+    forget), handed to the parent in one call (``take``: the totals posted since the last take)."""
+
+    def __init__(self) -> None:
+        self._totals: dict[int, int] = {}
+
+    def post(self, index: int, total: int) -> None:
+        if total > self._totals.get(index, -1):
+            self._totals[index] = total
+
+    def take(self) -> dict[int, int]:
+        totals, self._totals = self._totals, {}
+        return totals
 
 
 def ray_available() -> bool:
@@ -250,21 +269,24 @@ def connect_ray(address: str | None = None, *, num_cpus: int | None = None) -> N
 
 
 def _ray_task(fn: JobFn, index: int, job: Any, progress: Any) -> Any:
-    """One job in a Ray worker. Its reports go to the parent as the job's running total, ``(index, total)``, at
-    most every ``_RAY_REPORT_EVERY_S``: a retried job starts its total again from 0 and the parent only counts
-    what goes beyond the largest total it has seen of that job."""
+    """One job in a Ray worker. Its reports go to the progress actor as the job's running total, at most every
+    ``_RAY_REPORT_EVERY_S`` (without waiting), and its last one before the result (waited for, so the parent has
+    it when the result arrives): a retried job starts its total again from 0, and the parent only counts what
+    goes beyond the largest total it has seen of that job."""
+    import ray
+
     total, sent, last = 0, 0, time.monotonic()
 
     def report(n: int) -> None:
         nonlocal total, sent, last
         total += int(n)
         if time.monotonic() - last >= _RAY_REPORT_EVERY_S:
-            progress.put((index, total))
+            progress.post.remote(index, total)
             sent, last = total, time.monotonic()
 
     result = fn(job, report)
     if total > sent:
-        progress.put((index, total))
+        ray.get(progress.post.remote(index, total))
     return result
 
 
@@ -274,21 +296,19 @@ def _run_ray(fn: JobFn, jobs: Sequence[Any], workers: int, events: Events, label
     propagates; a local instance started here is shut down."""
     ray = _import_ray()
     from ray.exceptions import RayTaskError
-    from ray.util.queue import Queue
 
     owned = not ray.is_initialized()
     if owned:
         connect_ray(None, num_cpus=workers)
-    progress = Queue(actor_options={"num_cpus": 0})
+    progress = ray.remote(num_cpus=0)(_ProgressBoard).remote()
     task = ray.remote(num_cpus=1, max_retries=RAY_RETRIES, retry_exceptions=False)(_ray_task)
     seen = [0] * len(jobs)  # the largest progress total reported by each job
 
     def drain() -> None:
-        while not progress.empty():
-            for index, total in progress.get_nowait_batch(progress.qsize()):
-                if total > seen[index]:
-                    events.steps(total - seen[index])
-                    seen[index] = total
+        for index, total in ray.get(progress.take.remote()).items():
+            if total > seen[index]:
+                events.steps(total - seen[index])
+                seen[index] = total
 
     in_flight: dict[Any, int] = {}
     pending = iter(range(len(jobs)))
@@ -299,7 +319,7 @@ def _run_ray(fn: JobFn, jobs: Sequence[Any], workers: int, events: Events, label
                 in_flight[task.remote(fn_ref, index, jobs[index], progress)] = index
             if not in_flight:
                 break
-            ready, _ = ray.wait(list(in_flight), num_returns=1, timeout=0.2)
+            ready, _ = ray.wait(list(in_flight), num_returns=1, timeout=_RAY_POLL_S)
             drain()
             for ref in ready:
                 index = in_flight.pop(ref)
@@ -312,12 +332,11 @@ def _run_ray(fn: JobFn, jobs: Sequence[Any], workers: int, events: Events, label
                 except ray.exceptions.RayError as err:  # its worker died more than RAY_RETRIES times, or Ray did
                     raise WorkerError(f"{label(job)} was lost on Ray after {RAY_RETRIES} retries: {err}",
                                       job=job) from None
-                drain()
-                events.done(index, result)
+                events.done(index, result)  # its last report was taken above: the task waited for it to land
     finally:
         for ref in in_flight:
             ray.cancel(ref, force=True)
-        ray.kill(progress.actor)
+        ray.kill(progress)
         if owned:
             ray.shutdown()
 

@@ -32,7 +32,7 @@ def _ordered(job: tuple[int, str], report) -> int:
     index, flag = job
     if index == 0:
         _wait_for(Path(flag))
-        time.sleep(0.3)  # the other worker's messages are in the queue by now
+        time.sleep(0.3)  # the other worker's reports have been sent by now
     elif index == 3:
         Path(flag).touch()
     report(1)
@@ -58,11 +58,19 @@ def _die(job: int, report) -> int:
 
 
 def _die_once(job: tuple[int, str], report) -> int:
-    """Reports 5, then job 1's first attempt kills its worker process (a marker file says it did); then 5 more."""
+    """Reports 5, then job 1's first attempt kills its worker process (a marker file says it did); then 5 more.
+    Job 1 reports after more than the Ray task's report interval and dies after the parent's poll interval, so
+    its first attempt's 5 reach the parent before the retry reports them again."""
+    from g1_locomanip_env.parallel import _RAY_POLL_S, _RAY_REPORT_EVERY_S
+
     index, marker = job
-    report(5)
     first = Path(f"{marker}.{index}")
-    if index == 1 and not first.exists():
+    dying = index == 1 and not first.exists()
+    if dying:
+        time.sleep(_RAY_REPORT_EVERY_S + 0.1)
+    report(5)
+    if dying:
+        time.sleep(_RAY_POLL_S + 0.5)
         first.touch()
         os.kill(os.getpid(), 9)
     report(5)
@@ -172,7 +180,8 @@ def test_ray_a_killed_worker_loses_no_job_and_duplicates_none(ray_local, tmp_pat
                            on_result=lambda job, result, n: finished.append(result))
     assert Path(f"{marker}.1").exists()  # job 1's first worker was killed
     assert results == [0, 1, 2, 3] and sorted(finished) == [0, 1, 2, 3]  # each result once
-    assert sum(reported) == 40  # the killed attempt's report is not counted twice
+    # job 1's killed attempt reported 5, its retry 5 then 10 (5 more counted); the others 10 each at their end
+    assert sorted(reported) == [5, 5, 10, 10, 10] and sum(reported) == 40
 
 
 def test_ray_a_failed_job_stops_the_run_with_its_traceback(ray_local, tmp_path):

@@ -587,8 +587,8 @@ def run_capstone(
     task then ends as FAILED, standing: ``metrics.recovery_steps``); False: it does not.
 
     ``video``: an mp4 of the run (camera ``capstone``, 768 x 576, 25 fps; ``video_quality`` ``"fast"``: no floor
-    reflection and no shadow, ``"full"``: both, :data:`~g1_locomanip_env.sim.RENDER_QUALITIES`), rendered after it
-    from the states
+    reflection, shadow or multisampling, ``"full"``: all three, :data:`~g1_locomanip_env.sim.RENDER_QUALITIES`),
+    rendered after it from the states
     recorded on the way (:class:`~g1_locomanip_env.video.StateRecorder`, two processes): the run's wall time and
     per-stage timings do not include rendering. ``progress``: bars on stderr, the simulated seconds and phase
     while the run goes, then the video's frames (None: only when stderr is a terminal).

@@ -8,11 +8,11 @@ frame order.
         sim.step_physics()
     recorder.write()                 # after the run (and after its timings): render in 2 processes, write the mp4
 
-Rendering a frame in software (``MUJOCO_GL=egl`` on llvmpipe, no GPU) costs 0.5-1.5 s of CPU at 768 x 576 (the
-G1's 290k mesh triangles, drawn again for the floor's reflection, and the shadow map; llvmpipe threads little of
-it), a thousand control ticks' worth; done in the control loop it made the capstone's 38 s video (966 frames) take
-most of the run with nothing printed, in the same process as the controller (whose measured tick times it
-inflated). Recorded instead:
+Rendering a frame in software (``MUJOCO_GL=egl`` on llvmpipe, no GPU) costs 0.5-1.5 s of CPU at 768 x 576 with
+the floor's reflection, the shadow map and 4x multisampling (the G1's 290k mesh triangles drawn once per pass;
+``quality="fast"``, none of them: ~0.06 s), a thousand control ticks' worth; done in the control loop it made
+the capstone's 38 s video (966 frames) take most of the run with nothing printed, in the same process as the
+controller (whose measured tick times it inflated). Recorded instead:
 
 * What a frame needs of the state is ``qpos``: the robot's free joint and joints and the object's free joint (the
   scene has no mocap bodies; the tables, the target and the lights come from the scene config). Nothing else the
@@ -70,7 +70,7 @@ CHUNK_FRAMES = 25
 class RenderSpec:
     """What a renderer needs to rebuild the scene of a run and draw it: the run's ``scene`` and ``sim`` configs,
     the ``camera`` (a camera of the scene, e.g. ``"track"``), the frame size in pixels and the ``quality``
-    (:data:`~g1_locomanip_env.sim.RENDER_QUALITIES`: with or without reflection and shadow)."""
+    (:data:`~g1_locomanip_env.sim.RENDER_QUALITIES`: with or without reflection, shadow and multisampling)."""
 
     scene: SceneConfig
     sim: SimConfig
@@ -225,7 +225,7 @@ class StateRecorder:
     is a terminal). With ``path`` None it records nothing.
 
     ``camera`` is one of the scene's cameras; ``size`` is (width, height) in pixels (multiples of 16: the video
-    encoder takes them as they are); ``quality`` with or without reflection and shadow
+    encoder takes them as they are); ``quality`` with or without reflection, shadow and multisampling
     (:data:`~g1_locomanip_env.sim.RENDER_QUALITIES`). The scene is the sim's when the recorder is made (a scene
     change during the run, as :meth:`G1Sim.reset` with another scene, is not followed).
     """

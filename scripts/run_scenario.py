@@ -52,8 +52,8 @@ def _parser() -> argparse.ArgumentParser:
         p.add_argument("--json", type=Path, help="write the result here (it is printed either way)")
         p.add_argument("--video", type=Path, help="render an mp4 of the run")
         p.add_argument("--video-quality", choices=list(RENDER_QUALITIES), default="fast",
-                       help="fast (default): no floor reflection and no shadow, ~2.8x cheaper to render in software "
-                            "GL; full: both")
+                       help="fast (default): no floor reflection, no shadow, no multisampling, ~8x cheaper to "
+                            "render in software GL; full: all three")
         p.add_argument("--solver", choices=list(SOLVERS), default="proxsuite")
 
     stand = sub.add_parser("stand", help="double-support balance, optionally pushed at the pelvis")

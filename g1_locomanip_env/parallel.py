@@ -217,7 +217,8 @@ def _run_processes(fn: JobFn, jobs: Sequence[Any], workers: int, events: Events,
 RAY_RETRIES = 3
 #: A Ray task posts its progress at most this often (s), and the parent takes it as often (or when a job ends):
 #: each is a call to the progress actor, whose Python process shares the cores with the workers (at a 0.5 s
-#: report and a 0.2 s poll through ``ray.util.queue.Queue``, the actor and the parent took ~8% of a core here).
+#: report and a 0.2 s poll through ``ray.util.queue.Queue``, the actor and the parent took ~8% of a core here;
+#: with these, ~4%: ``ps`` over a 20-episode collection).
 _RAY_REPORT_EVERY_S = 1.0
 _RAY_POLL_S = 1.0
 

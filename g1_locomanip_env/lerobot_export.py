@@ -73,11 +73,14 @@ def lerobot_features(obs_size: int, action_size: int) -> dict[str, dict[str, Any
     }
 
 
-def _fps(metadata: dict[str, Any]) -> int:
-    """The policy rate (frames per second) of the env the dataset was collected on, from its spec's kwargs."""
-    spec = metadata.get("env_spec")
-    kwargs = (json.loads(spec) if isinstance(spec, str) else spec or {}).get("kwargs") or {}
-    control_dt = float(kwargs.get("control_dt", 0.02))
+def _fps(source) -> int:
+    """The policy rate (frames per second) of the env the dataset was collected on: that env, rebuilt from the
+    dataset's spec (``recover_environment``), and its ``control_dt``."""
+    env = source.recover_environment()
+    try:
+        control_dt = float(env.unwrapped.control_dt)
+    finally:
+        env.close()
     fps = round(1.0 / control_dt)
     if not math.isclose(fps * control_dt, 1.0, rel_tol=1e-9):
         raise ValueError(f"the dataset's control_dt {control_dt} s is not 1 / an integer fps: LeRobot needs an "
@@ -128,7 +131,7 @@ def export_lerobot(dataset: Path, out: Path, *, dataset_id: str | None = None, r
     obs_space, act_space = source.observation_space, source.action_space
     if len(obs_space.shape) != 1 or len(act_space.shape) != 1:
         raise ValueError(f"expected flat Box observations and actions, got {obs_space} and {act_space}")
-    fps = _fps(meta)
+    fps = _fps(source)
     repo_id = repo_id or meta.get("dataset_id") or source.spec.dataset_id
     if "/" not in repo_id:
         repo_id = f"g1/{repo_id}"

@@ -252,10 +252,20 @@ def _import_ray():
     return ray
 
 
+#: The nice value of the worker processes of a local Ray instance started here (Ray's default is 15). An episode is
+#: one CPU-bound thread; at nice 15 every nice-0 process that wakes (the driver, Ray's own services, anything else on
+#: the machine) preempts it, and the kernel balances the cores by weight, so a nice-15 worker can share a core with a
+#: nice-0 process while it waits. Measured here (10 episodes each, a Ray worker and a local process side by side on
+#: the 2 cores): at nice 15 the Ray episodes took 1.1-1.8x as long as the process's, at nice 0 the same (0.97-0.99x).
+#: On a cluster the nodes' own setting applies: ``RAY_worker_niceness=0 ray start ...`` (README).
+RAY_WORKER_NICENESS = 0
+
+
 def connect_ray(address: str | None = None, *, num_cpus: int | None = None) -> None:
     """Connect this process to a Ray cluster: ``address`` ``"auto"`` (the cluster ``ray start`` runs on this
     machine) or ``"HOST:PORT"`` (its head node); ``None``: a new local instance of ``num_cpus`` CPUs (Ray's
-    default: all). Once connected, the ``"ray"`` backend runs its jobs there (already connected: nothing is done).
+    default: all) whose workers run at nice :data:`RAY_WORKER_NICENESS`. Once connected, the ``"ray"`` backend runs
+    its jobs there (already connected: nothing is done).
     """
     ray = _import_ray()
     if ray.is_initialized():
@@ -264,7 +274,7 @@ def connect_ray(address: str | None = None, *, num_cpus: int | None = None) -> N
 
     options: dict[str, Any] = {"include_dashboard": False, "logging_level": logging.WARNING}
     if address is None:
-        ray.init(num_cpus=num_cpus, **options)
+        ray.init(num_cpus=num_cpus, _system_config={"worker_niceness": RAY_WORKER_NICENESS}, **options)
     else:
         ray.init(address=address, **options)
 

@@ -77,6 +77,10 @@ def _die_once(job: tuple[int, str], report) -> int:
     return index
 
 
+def _nice(job: int, report) -> int:
+    return os.nice(0)
+
+
 def _assert_gone(pid: int) -> None:
     with pytest.raises(ProcessLookupError):
         os.kill(pid, 0)
@@ -169,6 +173,15 @@ def test_ray_gives_the_results_and_progress_of_the_processes(ray_local, capsys):
     assert sum(reported) == 15 and done == [1, 2, 3, 4, 5]
     err = capsys.readouterr().err
     assert "squares: 100%" in err and "5/5" in err and "15step" in err
+
+
+def test_ray_workers_of_a_local_instance_run_at_the_niceness_of_the_processes(ray_local):
+    """Ray's default worker niceness (15) lets every nice-0 process preempt an episode; the local instance that
+    connect_ray starts sets it to RAY_WORKER_NICENESS (0), the niceness of the process backend's workers here."""
+    from g1_locomanip_env.parallel import RAY_WORKER_NICENESS
+
+    assert run_parallel(_nice, [0, 1], workers=2, backend="ray", progress=False) == [RAY_WORKER_NICENESS] * 2
+    assert run_parallel(_nice, [0, 1], workers=2, backend="process", progress=False) == [os.nice(0)] * 2
 
 
 def test_ray_a_killed_worker_loses_no_job_and_duplicates_none(ray_local, tmp_path):

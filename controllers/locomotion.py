@@ -18,7 +18,14 @@ the same goal from the plan's CoM state moved by the DCM error (its DCM the meas
 the shift away over the following steps. A push the stance ankle cannot absorb becomes a longer or wider step.
 Measured (``run_walk`` 1.5 m forward, one push of 0.1 s at 8 directions x 4 times in the step cycle): 40 N, 2/32
 falls without it, 0/32 with it; 60 N, 7/32 and 2/32 (the two left: pushes towards the stance foot, which the
-swing foot cannot cross over to catch).
+swing foot cannot cross over to catch); the same with the step timing below.
+Step timing: after a shifted landing the replanned walk holds both feet down for ``landing_double_support_s``
+(0.8 s; the gait's 0.2 s otherwise) before its next liftoff, while the CoM settles over the feet; walking on
+0.2 s after catching a push, the robot met the next push (or the rest of this one) still off its plan. Measured
+on the capstone's sideways carry pushed 40 N x 0.1 s every 2.5 s (``capstone_sweep.py --push-newtons 40
+--push-seconds 0.1 --push-every 2.5``, seeds 1-80): 57/80 (23 falls) with the gait's double support, 71/80
+(4 falls) with 0.8 s; on a sideways walk pushed once (8 onsets x 4 directions) it costs 3 falls in 32 where there
+were none (README, Pushes while walking). The fast walk (:func:`gait_for_speed`) keeps its own double support.
 """
 
 from __future__ import annotations
@@ -65,7 +72,10 @@ class StepAdjustment:
     sideways; a good part of its half-length forward). Shifts (m) are of the landing relative to the planned
     footstep, in the stance sole's axes: forward/backward, and sideways away from (outward) or towards (inward:
     the feet must not cross) the stance foot. Once adjusting, the prediction is refreshed every ``period_s``
-    until ``freeze_s`` before touchdown; the shift the foot is on its way to is a quintic from where it is."""
+    until ``freeze_s`` before touchdown; the shift the foot is on its way to is a quintic from where it is.
+    ``landing_double_support_s``: the double support before the next liftoff after a shifted landing (step
+    timing: the CoM settles over the feet before the walk goes on; the gait's own double support when that is
+    longer)."""
 
     ankle_lateral_m: float = 0.015
     ankle_forward_m: float = 0.04
@@ -75,10 +85,11 @@ class StepAdjustment:
     max_inward_m: float = 0.10
     period_s: float = 0.02
     freeze_s: float = 0.06
+    landing_double_support_s: float = 0.8
 
     def __post_init__(self) -> None:
         for name in ("ankle_lateral_m", "ankle_forward_m", "max_forward_m", "max_backward_m", "max_outward_m",
-                     "period_s", "freeze_s"):
+                     "period_s", "freeze_s", "landing_double_support_s"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"StepAdjustment.{name} must be finite and > 0, got {value}")
@@ -132,7 +143,9 @@ def gait_for_speed(speed_mps: float, dt: float = 0.002) -> SpeedGait:
     * the waist and arms held with posture kp 200 (the default walk's 50): arm drift 2.1 -> 1.0 cm;
     * ``ankle_lateral_m = 0.025``: with no push the walk's lateral DCM error swings by +-2.0-2.4 cm each step (the
       CoM's sway lags the plan's) and the stance ankle absorbs it (the ZMP stayed >= 2 mm inside the soles without
-      any step adjusted); at the default's 1.5 cm every third landing was shifted ~3.5 cm and the walk fell behind.
+      any step adjusted); at the default's 1.5 cm every third landing was shifted ~3.5 cm and the walk fell behind;
+    * after a shifted landing, the walk goes on after its own 0.09 s of double support (the default walk holds
+      ``landing_double_support_s``).
     """
     if not (math.isfinite(speed_mps) and 0 < speed_mps <= MAX_WALKING_SPEED_MPS):
         raise ValueError(f"speed_mps must be in (0, {MAX_WALKING_SPEED_MPS}] m/s, got {speed_mps}")
@@ -142,7 +155,7 @@ def gait_for_speed(speed_mps: float, dt: float = 0.002) -> SpeedGait:
                    swing_inertia_compensation=True,
                    footsteps=replace(base.footsteps, step_length=speed_mps * (single + double)))
     return SpeedGait(gait, TaskGains(kp=200.0, weight=UPPER_BODY_WALKING_POSTURE.weight),
-                     replace(STEP_ADJUSTMENT, ankle_lateral_m=0.025))
+                     replace(STEP_ADJUSTMENT, ankle_lateral_m=0.025, landing_double_support_s=double))
 
 
 class _Adjusted:
@@ -390,7 +403,7 @@ class GaitTracker:
         c3, vel, acc = self._shifted_plan_state(s, self.dcm_error(s))
         first = "right" if step.footstep.side == "left" else "left"
         kwargs = dict(com_vel=vel, com_acc=acc, zmp0=s.zmp_ref, first=first, t0=t, initial_hold=0.0,
-                      initial_ds=self.config.double_support_s, preview=p.preview,
+                      initial_ds=self._landing_double_support(), preview=p.preview,
                       steps_before=p.steps_before + adj.step + 1, swing_zmp_gain=p.swing_zmp_gain)
         if self.shift_rest:  # the footsteps still to come, moved by the same shift (no goal to walk back to)
             dx, dy = (float(v) for v in adj.target)
@@ -416,6 +429,14 @@ class GaitTracker:
                 self.pattern = WalkingPattern(self.config, feet["left"], feet["right"], c3, goal,
                                               footsteps=self._square_up(feet, step.footstep.side, goal), **kwargs)
         self.adjustments.append((t, p.steps_before + adj.step, adj.target.copy()))
+
+    def _landing_double_support(self) -> float:
+        """The double support after a shifted landing (s): the step adjustment's ``landing_double_support_s``, or
+        the gait's if longer (a walk to a goal; a recovery's capture steps keep the gait's)."""
+        ds = self.config.double_support_s
+        if self.shift_rest or self.step_adjustment is None:
+            return ds
+        return max(ds, self.step_adjustment.landing_double_support_s)
 
     def _shifted_plan_state(self, s: GaitSample, error: NDArray[np.float64]):
         """The CoM state a replan starts from: the plan's, moved by the DCM error (its velocity and acceleration

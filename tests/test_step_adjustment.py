@@ -51,7 +51,8 @@ def test_landing_shifts_stay_inside_the_step_limits(yaw, side):
 
 
 def test_step_adjustment_is_validated():
-    for bad in ({"ankle_lateral_m": 0.0}, {"max_outward_m": math.nan}, {"max_inward_m": -0.1}):
+    for bad in ({"ankle_lateral_m": 0.0}, {"max_outward_m": math.nan}, {"max_inward_m": -0.1},
+                {"landing_double_support_s": 0.0}):
         with pytest.raises(ValueError, match="StepAdjustment"):
             StepAdjustment(**bad)
 

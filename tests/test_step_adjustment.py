@@ -121,3 +121,23 @@ def test_a_push_while_walking_is_caught_by_a_shifted_step():
     assert result["success"] and not result["fell"] and result["qp"]["failures"] == 0
     assert m["pushes"] == [{"t_s": 3.3, "direction_deg": 90.0, "force_n": 40.0, "duration_s": 0.1}]
     assert m["step_adjustments"] and m["final_pose_error_m"] < 0.05
+
+
+def test_a_shifted_landing_holds_both_feet_down_before_the_walk_goes_on(robot):
+    """Step timing: the walk replanned at a shifted landing starts with landing_double_support_s of double
+    support (the gait's own when longer); a recovery's capture steps (shift_rest) and the fast walk keep the gait's."""
+    from dataclasses import replace
+
+    from controllers.gait import GaitConfig
+    from controllers.locomotion import GaitTracker, gait_for_speed
+    from controllers.wbc import WholeBodyController
+
+    c = WholeBodyController(robot)
+    gait = GaitConfig(dt=c.config.dt)
+    assert GaitTracker(c, gait)._landing_double_support() == STEP_ADJUSTMENT.landing_double_support_s == 0.8
+    short = replace(STEP_ADJUSTMENT, landing_double_support_s=0.05)
+    assert GaitTracker(c, gait, step_adjustment=short)._landing_double_support() == gait.double_support_s
+    assert GaitTracker(c, gait, shift_rest=True)._landing_double_support() == gait.double_support_s
+    fast = gait_for_speed(0.4, dt=c.config.dt)
+    tracker = GaitTracker(c, fast.gait, step_adjustment=fast.step_adjustment)
+    assert tracker._landing_double_support() == fast.gait.double_support_s == 0.09

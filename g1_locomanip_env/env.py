@@ -131,10 +131,10 @@ id                          perturbation (not known to the controllers)         
 ``G1LocoManip-v0``          none                                                             40/40 (seed 500)
 ``G1LocoManip-Heavy-v0``    a 1.2 kg object (the scenes' 0.3-1.0 kg is what the controllers   37/100
                             believe)
-``G1LocoManip-Push-v0``     40 N x 0.1 s on the pelvis every 2.5 s while the object is held,  8/10 (2 falls)
+``G1LocoManip-Push-v0``     40 N x 0.1 s on the pelvis every 2.5 s while the object is held,  10/10 (12-20)
                             each from its own direction
 ``G1LocoManip-Slippery-v0`` floor, table and object friction x 0.5                            10/10
-``G1LocoManip-Hard-v0``     all three                                                        2/10 (1 fall)
+``G1LocoManip-Hard-v0``     all three                                                        2/10 (1 fall; 12-18)
 ==========================  ==============================================================  =================
 
 ## Version history

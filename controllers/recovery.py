@@ -10,8 +10,11 @@ outside the polygon of both soles, it plans capture steps (:func:`plan_recovery_
   for the plan), then blended over ``weight_shift_s`` onto the stance sole's point nearest the DCM, where it stays
   while the foot swings (``single_support_s``), then blended over ``double_support_s`` onto the landed sole;
 * the DCM at the end of that is affine in where the ZMP ends, ``alpha + beta z``: the capture point is the ``z``
-  with ``z = alpha + beta z`` (the DCM comes to rest on it). The foot lands with its centre there, or short of it by
-  up to its sole's half-length/width (the ZMP then at the sole's edge) when the step limits need it: forward /
+  with ``z = alpha + beta z`` (the DCM comes to rest on it). The foot lands with its centre there
+  (``lateral_overshoot_m`` further out sideways: the DCM then rests between the feet, not on the sole's outer edge,
+  from where it crept over in the double support), or short of it by up to its sole's half-length/width (the ZMP
+  then at the sole's edge) when the step limits need it; the DCM is captured when it rests inside the landed sole
+  or between it and the stance sole (the landing ends in double support), the ZMP margin inside: forward /
   backward (``max_forward_m``, ``max_backward_m``), lateral distance in ``[min_width_m, max_width_m]`` (no
   crossing), swing travel ``max_swing_m`` (a long fast swing carries CoM momentum the LIPM leaves out);
 * if the limits leave the DCM outside, the other foot steps next in the plan, up to ``max_steps``; both feet are tried
@@ -29,8 +32,11 @@ the feet, the remaining steps are dropped and the DCM is brought to rest over th
 again from there. Standing again: the standing CoM task back, its reference at rest over the feet, the standing
 posture gains. The feet stay where the steps put them.
 
-Measured (``push_sweep.py --step-recovery --forces ...``: README): forward and forward-diagonal pushes far above the
-no-step limit are caught in one step; pushes backward need steps longer than the G1 makes in time (see the README).
+Measured (``push_sweep.py --step-recovery --forces ...``: README): 0.1 s pushes up to 180 N from eight directions
+are recovered; forward and forward-diagonal pushes far above the no-step limit are caught in one step; 200 N backward
+needs steps longer than the G1 makes in time. The quick steps (0.05 s weight shift, 0.25 s swing: the foot lands
+when the DCM has diverged 1.35x less than with 0.08 and 0.3 s) and the sideways overshoot took three grids of
+pushes between 100 and 205 N from 77/88, 42/48 and 24/35 recovered to 85, 44 and 33 (README).
 """
 
 from __future__ import annotations
@@ -44,7 +50,7 @@ from numpy.typing import NDArray
 from controllers.gait import GaitConfig, Pose2D, WalkingPattern, midpoint
 from controllers.gait.footsteps import Footstep
 from controllers.gait.preview import PreviewController
-from controllers.gait.support import clamp_into, convex_hull
+from controllers.gait.support import clamp_into, convex_hull, signed_distance
 from controllers.locomotion import STEP_ADJUSTMENT, GaitTracker, StepAdjustment, sole_pose4
 from controllers.robot_description import FEET, foot_contact_points, sole_offset
 from controllers.tasks import DCMTask
@@ -61,10 +67,10 @@ class RecoveryConfig:
 
     trigger_margin_m: float = 0.01
     zmp_margin_m: float = 0.015
-    max_hold_s: float = 0.2
+    max_hold_s: float = 0.1
     check_period_s: float = 0.004
-    weight_shift_s: float = 0.08
-    single_support_s: float = 0.3
+    weight_shift_s: float = 0.05
+    single_support_s: float = 0.25
     double_support_s: float = 0.06
     final_double_support_s: float = 0.5
     final_settle_s: float = 0.5
@@ -73,6 +79,7 @@ class RecoveryConfig:
     max_swing_m: float = 0.5
     min_width_m: float = 0.17
     max_width_m: float = 0.45
+    lateral_overshoot_m: float = 0.03
     max_steps: int = 3
     swing_weight_scale: float = 5.0
     replan_dcm_m: float = 0.02
@@ -87,6 +94,9 @@ class RecoveryConfig:
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"RecoveryConfig.{name} must be finite and > 0, got {value}")
+        if not (math.isfinite(self.lateral_overshoot_m) and self.lateral_overshoot_m >= 0):
+            raise ValueError("RecoveryConfig.lateral_overshoot_m must be finite and >= 0, "
+                             f"got {self.lateral_overshoot_m}")
         if self.min_width_m >= self.max_width_m:
             raise ValueError(f"RecoveryConfig.min_width_m ({self.min_width_m}) must be < max_width_m "
                              f"({self.max_width_m})")
@@ -151,11 +161,13 @@ def _in_box(d: NDArray[np.float64], yaw: float, half: NDArray[np.float64]) -> ND
     return np.array([c * local[0] - s * local[1], s * local[0] + c * local[1]])
 
 
-def _capture_steps(side, xi_lo, z_st, soles, omega, cfg: RecoveryConfig, dt, width, half):
+def _capture_steps(side, xi_lo, z_st, soles, omega, cfg: RecoveryConfig, dt, width, half, corners):
     """From lift-off (DCM ``xi_lo``, ZMP ``z_st`` on the stance sole), the capture steps, alternating feet:
     each lands where the LIPM's DCM comes to rest on its sole (its centre, or up to the sole's edge towards the DCM
-    when the step limits allow no more), until the DCM is captured or ``max_steps`` are planned.
-    Returns (footsteps [(side, xy, yaw)], ZMP points per footstep, residual DCM distance from the last ZMP)."""
+    when the step limits allow no more; ``lateral_overshoot_m`` further out sideways), until the DCM is captured
+    (at rest on the landed sole, or between the feet: the last step ends in double support) or ``max_steps`` are
+    planned. ``corners``: each sole's corners in its frame.
+    Returns (footsteps [(side, xy, yaw)], ZMP points per footstep, the last ZMP, residual DCM distance from it)."""
     feet = {k: np.asarray(v, dtype=float) for k, v in soles.items()}
     steps, zmps, residual = [], [], 0.0
     for _ in range(cfg.max_steps):
@@ -174,12 +186,18 @@ def _capture_steps(side, xi_lo, z_st, soles, omega, cfg: RecoveryConfig, dt, wid
         d = z_capture - delta - stance[:2]
         fwd, lat = c * d[0] + s * d[1], -s * d[0] + c * d[1]
         fwd = min(max(fwd, -cfg.max_backward_m), cfg.max_forward_m)
-        lat = out * min(max(out * lat, cfg.min_width_m), cfg.max_width_m)
+        lat = out * min(max(out * lat + cfg.lateral_overshoot_m, cfg.min_width_m), cfg.max_width_m)
         landing = stance[:2] + np.array([c * fwd - s * lat, s * fwd + c * lat])
         travel = landing - feet[side][:2]  # a long swing's own momentum moves the CoM the LIPM leaves out
         if np.linalg.norm(travel) > cfg.max_swing_m:
             landing = feet[side][:2] + travel * (cfg.max_swing_m / np.linalg.norm(travel))
-        z_next = landing + _in_box(z_capture - landing, yaw, half)
+        # the double support after the landing holds the DCM anywhere between the two soles; else on the sole
+        pair = convex_hull(np.vstack([sole_hull(stance, corners[other]),
+                                      sole_hull(np.array([*landing, 0.0, yaw]), corners[side])]))
+        if signed_distance(z_capture, pair) >= cfg.zmp_margin_m:
+            z_next = z_capture
+        else:
+            z_next = landing + _in_box(z_capture - landing, yaw, half)
         xi_end = alpha + beta * z_next
         steps.append((side, landing, yaw))
         zmps.append(z_st)
@@ -219,7 +237,7 @@ def plan_recovery_step(
                                _ramp(z_sw, z_st, cfg.weight_shift_s, dt)])
             xi_lo = _dcm_after(xi, shift, omega, dt)  # at lift-off
             z = clamp_into(xi_lo, hull[other], margin)
-            found = _capture_steps(first, xi_lo, z, soles, omega, cfg, dt, width, half)
+            found = _capture_steps(first, xi_lo, z, soles, omega, cfg, dt, width, half, corners)
             steps, _, _, residual = found
             length = sum(float(np.linalg.norm(xy - np.asarray(soles[sd][:2]))) for sd, xy, _ in steps)
             key = (round(residual, 3), len(steps), length)

@@ -38,8 +38,9 @@ def test_dcm_prediction_is_the_lipm_closed_form():
                                 (-0.07, -0.09), (0.2, 0.05), (0.0, 0.16)])
 def test_a_capture_plan_brings_the_lipm_to_rest_on_the_landed_foot(xi):
     """Every landing is inside the step limits; run the plan's ZMP path in the LIPM from the DCM it was planned for:
-    a plan that captures (residual 0: a DCM just beyond the toes or the heels) ends with the DCM on the landed sole's
-    ZMP point. (Further out, the LIPM needs longer steps than the limits: more steps, a residual.)"""
+    a plan that captures (residual 0: a DCM just beyond the toes or the heels) ends with the DCM at rest on its last
+    ZMP point, inside the last double support's polygon (the landed sole and the stance sole) by the ZMP margin.
+    (Further out, the LIPM needs longer steps than the limits: more steps, a residual.)"""
     cfg = RecoveryConfig()
     xi = np.asarray(xi, dtype=float)
     plan = plan_recovery_step(xi, SOLES, CORNERS, OMEGA, cfg, DT)
@@ -52,8 +53,10 @@ def test_a_capture_plan_brings_the_lipm_to_rest_on_the_landed_foot(xi):
         assert cfg.min_width_m - 1e-9 <= out <= cfg.max_width_m + 1e-9
         assert math.hypot(f.pose.x - feet[f.side][0], f.pose.y - feet[f.side][1]) <= cfg.max_swing_m + 1e-9
         feet[f.side][:2] = (f.pose.x, f.pose.y)
-    if tuple(xi) in ((0.13, 0.0), (0.14, 0.0), (-0.06, 0.0)):
+    if tuple(xi) in ((0.13, 0.0), (0.14, 0.0)):
         assert plan.residual_m < 1e-3 and len(plan.footsteps) == 1
+    if tuple(xi) == (-0.06, 0.0):  # the first step lands wider than the DCM's rest: a closing step may follow
+        assert plan.residual_m < 1e-3 and len(plan.footsteps) <= 2
     if plan.residual_m > 1e-3:
         return
     first_stance = plan.zmp_points[0]
@@ -62,16 +65,20 @@ def test_a_capture_plan_brings_the_lipm_to_rest_on_the_landed_foot(xi):
     s = (np.arange(n_ws) + 0.5) / n_ws
     zmp.append(plan.zmp_swing + (s**3 * (10 - 15 * s + 6 * s**2))[:, None] * (first_stance - plan.zmp_swing))
     landed_zmp = None
+    feet = {k: v.copy() for k, v in SOLES.items()}
+    n_ds = round(cfg.double_support_s / DT)
+    w = ((np.arange(n_ds) + 0.5) / n_ds)
+    blend = (w**3 * (10 - 15 * w + 6 * w**2))[:, None]
     for i, (f, z) in enumerate(zip(plan.footsteps, plan.zmp_points, strict=True)):
         zmp.append(np.repeat(z[None], round(cfg.single_support_s / DT), axis=0))
-        hull = sole_hull(np.array([f.pose.x, f.pose.y, 0.0, f.pose.yaw]), CORNERS[f.side])
+        feet[f.side][:2] = (f.pose.x, f.pose.y)
+        hull = convex_hull(np.vstack([sole_hull(feet[sd], CORNERS[sd]) for sd in ("left", "right")]))
         nxt = plan.zmp_points[i + 1] if i + 1 < len(plan.zmp_points) else None
-        if nxt is None:  # the landing's ZMP: the landed sole's point the plan solved for
+        if nxt is not None:  # the double support onto the landed sole, where the next single support's ZMP is
+            zmp.append(z + blend * (nxt - z))
+        else:  # the landing's ZMP: the point on the landed sole or between the feet the plan solved for
             xi_td = _dcm_after(xi, np.vstack(zmp), OMEGA, DT)
-            n_ds = round(cfg.double_support_s / DT)
-            w = ((np.arange(n_ds) + 0.5) / n_ds)
-            blend = (w**3 * (10 - 15 * w + 6 * w**2))[:, None]
-            # solve for the end point on this sole (the same affine relation as the planner), then check it
+            # solve for the end point (the same affine relation as the planner), then check it
             a = _dcm_after(xi_td, z + blend * (np.zeros(2) - z), OMEGA, DT)
             b = _dcm_after(xi_td, z + blend * (np.ones(2) - z), OMEGA, DT)[0] - a[0]
             landed_zmp = a / (1.0 - b)
@@ -88,6 +95,8 @@ def test_recovery_config_and_zmp_points_are_validated():
         RecoveryConfig(min_width_m=0.5, max_width_m=0.4)
     with pytest.raises(ValueError, match="max_steps"):
         RecoveryConfig(max_steps=0)
+    with pytest.raises(ValueError, match="lateral_overshoot_m"):
+        RecoveryConfig(lateral_overshoot_m=-0.01)
     step = Footstep("left", Pose2D(0.2, 0.1185, 0.0))
     with pytest.raises(ValueError, match="zmp_points: one per footstep"):
         WalkingPattern(GaitConfig(), SOLES["left"], SOLES["right"], np.array([0.02, 0.0, 0.684]), Pose2D(0.1, 0, 0),

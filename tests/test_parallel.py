@@ -193,8 +193,10 @@ def test_ray_a_killed_worker_loses_no_job_and_duplicates_none(ray_local, tmp_pat
                            on_result=lambda job, result, n: finished.append(result))
     assert Path(f"{marker}.1").exists()  # job 1's first worker was killed
     assert results == [0, 1, 2, 3] and sorted(finished) == [0, 1, 2, 3]  # each result once
-    # job 1's killed attempt reported 5, its retry 5 then 10 (5 more counted); the others 10 each at their end
-    assert sorted(reported) == [5, 5, 10, 10, 10] and sum(reported) == 40
+    # job 1's killed attempt reported 5, its retry 5 then 10 (5 more counted); the others 10 each at their end. On a
+    # loaded machine the kill can come before the attempt's 5 reached the parent (seen with two busy cores): then the
+    # retry's 10 is job 1's only report. Either way the steps add up to the work done, each counted once.
+    assert sorted(reported) in ([5, 5, 10, 10, 10], [10, 10, 10, 10]) and sum(reported) == 40
 
 
 def test_ray_a_failed_job_stops_the_run_with_its_traceback(ray_local, tmp_path):

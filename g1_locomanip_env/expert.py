@@ -10,6 +10,7 @@ pose, mass and inertia from the simulator (:mod:`g1_locomanip_env.measure`, :mod
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import replace
 
@@ -35,6 +36,8 @@ from g1_locomanip_env.wbc_loop import WbcLoop
 
 __all__ = ["EXPERT_WBC_CONFIG", "GRASP_HAND", "LocoManipExpert"]
 
+_ZERO3 = np.zeros(3)
+
 GRASP_HAND = PAYLOAD_HAND
 #: The capstone's controller: the default weights, a stiffer hand (kp 400: the reach error at the grasp is the
 #: hand task's steady-state error against posture and balance).
@@ -53,6 +56,12 @@ class LocoManipExpert:
         step_recovery: while it stands, step when a push moves the capture point out of the feet
             (:class:`~controllers.recovery.StepRecovery`; True: the default config, False: never); the task then
             ends as FAILED ("pushed off balance ..."), standing, instead of in a fall.
+        place_max_tilt_deg: while it places the object (PLACE), the hand task's orientation rows about the world's
+            horizontal axes (weight ``tilt_weight``; the hand's position rows weigh 10) turn the held object back
+            to within this tilt from upright (None: position only, as in the rest of the task). The 5-DOF arm
+            leaves the held object's orientation to the QP's choice: it was carried 20-30 deg tilted, and
+            pushed, 32-46 deg, past the 27 deg at which the 6 x 8 x 12 cm box falls over its short edge; released
+            on its edge it fell off the table (README, Pushes while walking).
     """
 
     def __init__(
@@ -65,6 +74,8 @@ class LocoManipExpert:
         gait_config: GaitConfig | None = None,
         com_shift_s: float = 1.0,
         step_recovery: RecoveryConfig | bool = True,
+        place_max_tilt_deg: float | None = 15.0,
+        tilt_weight: float = 2.0,
     ) -> None:
         if not isinstance(sim, G1Sim):
             raise ValueError(f"LocoManipExpert runs on a G1Sim (an env's: env.unwrapped.sim), got {type(sim).__name__}")
@@ -74,6 +85,12 @@ class LocoManipExpert:
         self.fsm_config = fsm_config or FsmConfig()
         self.gait_config = gait_config or GaitConfig(dt=sim.timestep)
         self.com_shift_s = com_shift_s
+        if place_max_tilt_deg is not None and not (math.isfinite(place_max_tilt_deg) and 0 <= place_max_tilt_deg < 90):
+            raise ValueError(f"place_max_tilt_deg must be None or in [0, 90) deg, got {place_max_tilt_deg}")
+        if not (math.isfinite(tilt_weight) and tilt_weight > 0):
+            raise ValueError(f"tilt_weight must be finite and > 0, got {tilt_weight}")
+        self.place_max_tilt = None if place_max_tilt_deg is None else math.radians(place_max_tilt_deg)
+        self.tilt_weight = float(tilt_weight)
         self.recovery_config = None if step_recovery is False else (
             RecoveryConfig() if step_recovery is True else step_recovery)
         self.reset()
@@ -84,6 +101,10 @@ class LocoManipExpert:
         sim.robot.detach_payload()
         self.robot = sim.robot
         self.controller = WholeBodyController(self.robot, self.wbc_config)
+        hand_weights = self.controller.hands[GRASP_HAND].weights
+        self._hand_weights = hand_weights.copy()  # position only (WbcConfig.hand_orientation_scale)
+        self._level_weights = hand_weights.copy()
+        self._level_weights[3:] = (self.tilt_weight, self.tilt_weight, 0.0)  # about world x and y: the tilt
         self.controller.hold_current(sim.read_state())
         self.tracker = GaitTracker(self.controller, self.gait_config)
         self.recovery = None if self.recovery_config is None else StepRecovery(
@@ -257,10 +278,26 @@ class LocoManipExpert:
         p, R, v, a = h.position, h.rotation, h.velocity, h.acceleration
         if h.frame == "walk":
             p, R, v, a = self._from_walk_frame(p, R, v, a)
-        task.set_reference(
-            pin.SE3(R, p), np.concatenate([v, h.angular_velocity]), np.concatenate([a, h.angular_acceleration]),
-            check=False,
-        )
+        w, wa = h.angular_velocity, h.angular_acceleration
+        if self.place_max_tilt is not None and cmd.phase is Phase.PLACE and self.sim.grasp_active:
+            R, w, wa = self._leveled(task.frame), _ZERO3, _ZERO3
+            task.weights = self._level_weights
+        elif task.weights is self._level_weights:
+            task.weights = self._hand_weights
+        task.set_reference(pin.SE3(R, p), np.concatenate([v, w]), np.concatenate([a, wa]), check=False)
+
+    def _leveled(self, frame: str) -> NDArray[np.float64]:
+        """The rotation of ``frame`` (the hand's, holding the object) that would bring the held object's up axis to
+        within ``place_max_tilt`` of the vertical: its present rotation turned about the horizontal axis
+        ``up x z`` by the tilt beyond that (the orientation error is then horizontal: the tilt rows only)."""
+        up = self.sim.data.xmat[self.sim.handles.object_body].reshape(3, 3)[:, 2]  # privileged, as its pose
+        axis = np.cross(up, (0.0, 0.0, 1.0))
+        sin = float(np.linalg.norm(axis))
+        excess = math.atan2(sin, float(up[2])) - self.place_max_tilt
+        R = self.robot.placement(self.robot.frame_id(frame)).rotation
+        if excess <= 0.0 or sin < 1e-9:
+            return R
+        return pin.exp3(axis * (excess / sin)) @ R
 
     def _switch_grasp(self, active: bool, t: float) -> None:
         """Weld and payload on (off), the CoM reference from the combined CoM back over the stance."""

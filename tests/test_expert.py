@@ -420,3 +420,35 @@ def test_random_layout_is_seeded_and_leaves_the_scene_draws_alone():
     for bad in (lambda: choose_layout("behind", 1), lambda: layout_scene(base, "random")):
         with pytest.raises(ValueError, match="layout must be one of"):
             bad()
+
+
+def test_placing_turns_a_tilted_object_back_to_the_allowed_tilt_only(sim):
+    """The PLACE leveling (``place_max_tilt_deg``): for a held object tilted 40 deg the hand's reference is its
+    present rotation turned about a horizontal axis, by just enough to bring the object's up axis to 15 deg from
+    the vertical; tilted 10 deg (inside the allowance) the reference is the present rotation."""
+    import mujoco
+    import pinocchio as pin
+
+    from g1_locomanip_env.expert import GRASP_HAND, LocoManipExpert
+
+    sim.reset()
+    expert = LocoManipExpert(sim)
+    m, d = sim.model, sim.data
+    adr = m.jnt_qposadr[m.body_jntadr[sim.handles.object_body]]
+    axis = np.array([0.6, 0.8, 0.0])  # horizontal
+    R_hand = expert.robot.placement(expert.robot.frame_id(GRASP_HAND)).rotation
+    for tilt_deg, expected_deg in ((40.0, 15.0), (10.0, 10.0)):
+        quat = np.zeros(4)
+        mujoco.mju_axisAngle2Quat(quat, axis, np.radians(tilt_deg))
+        d.qpos[adr + 3:adr + 7] = quat
+        mujoco.mj_forward(m, d)
+        up = d.xmat[sim.handles.object_body].reshape(3, 3)[:, 2]
+        assert np.degrees(np.arccos(up[2])) == pytest.approx(tilt_deg, abs=1e-9)
+        turn = expert._leveled(GRASP_HAND) @ R_hand.T  # what the reference asks of the hand (and the object)
+        w = pin.log3(turn)
+        assert abs(w[2]) < 1e-12  # about a horizontal axis: the tilt rows only
+        assert np.degrees(np.arccos((turn @ up)[2])) == pytest.approx(expected_deg, abs=1e-9)
+    with pytest.raises(ValueError, match="place_max_tilt_deg"):
+        LocoManipExpert(sim, place_max_tilt_deg=95.0)
+    with pytest.raises(ValueError, match="tilt_weight"):
+        LocoManipExpert(sim, tilt_weight=0.0)

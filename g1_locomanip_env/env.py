@@ -123,7 +123,8 @@ bridge, the robot's Pinocchio model); ``env.unwrapped.model``, ``.data``, ``.rob
 Importing the package registers the nominal task and four perturbed variants (``g1_locomanip_env.TASKS``; each is
 this env with a ``perturbation`` kwarg, which a ``perturbation=`` given to ``gym.make`` replaces). The expert's
 success (residual mode, held-out scenes from seed 5000, ``scripts/evaluate.py --env ID --policy expert --episodes N
---seed 5000``; 2026-12-18):
+--seed 5000``; 2026-12-18; all before the expert leveled the box while placing it, 2026-12-20: its nominal
+sweep stayed 40/40 and its pushed carry went from 71/80 to the README's):
 
 ==========================  ==============================================================  =================
 id                          perturbation (not known to the controllers)                      expert

@@ -123,8 +123,8 @@ bridge, the robot's Pinocchio model); ``env.unwrapped.model``, ``.data``, ``.rob
 Importing the package registers the nominal task and four perturbed variants (``g1_locomanip_env.TASKS``; each is
 this env with a ``perturbation`` kwarg, which a ``perturbation=`` given to ``gym.make`` replaces). The expert's
 success (residual mode, held-out scenes from seed 5000, ``scripts/evaluate.py --env ID --policy expert --episodes N
---seed 5000``; 2026-12-18; all before the expert leveled the box while placing it, 2026-12-20: its nominal
-sweep stayed 40/40 and its pushed carry went from 71/80 to the README's):
+--seed 5000``; 2026-12-18, Heavy and Slippery before the expert leveled the box while placing it; Push and Hard
+re-measured with it, 2026-12-20: Push 10/10 as before, Hard 0/10 from 2/10 with 1 fall, see the README):
 
 ==========================  ==============================================================  =================
 id                          perturbation (not known to the controllers)                      expert
@@ -135,7 +135,7 @@ id                          perturbation (not known to the controllers)         
 ``G1LocoManip-Push-v0``     40 N x 0.1 s on the pelvis every 2.5 s while the object is held,  10/10 (12-20)
                             each from its own direction
 ``G1LocoManip-Slippery-v0`` floor, table and object friction x 0.5                            10/10
-``G1LocoManip-Hard-v0``     all three                                                        2/10 (1 fall; 12-18)
+``G1LocoManip-Hard-v0``     all three                                                        0/10 (12-20)
 ==========================  ==============================================================  =================
 
 ## Version history

@@ -61,7 +61,7 @@ class LocoManipExpert:
             to within this tilt from upright (None: position only, as in the rest of the task). The 5-DOF arm
             leaves the held object's orientation to the QP's choice: it was carried 20-30 deg tilted, and
             pushed, 32-46 deg, past the 27 deg at which the 6 x 8 x 12 cm box falls over its short edge; released
-            on its edge it fell off the table (README, Pushes while walking).
+            on its edge it fell off the table (README: the capstone's design points).
     """
 
     def __init__(

@@ -49,6 +49,7 @@ def whole_body_ik(
     q0: NDArray[np.float64],
     hand_targets: dict[str, NDArray[np.float64]],
     *,
+    hand_rotations: dict[str, tuple[NDArray[np.float64], NDArray[np.float64]]] | None = None,
     com_target: NDArray[np.float64] | None = None,
     posture: NDArray[np.float64] | None = None,
     weights: IKWeights | None = None,
@@ -58,8 +59,16 @@ def whole_body_ik(
 ) -> IKResult:
     """Configuration near ``q0`` putting each hand frame of ``hand_targets`` at its world position, the feet where
     they are in ``q0``, the CoM at ``com_target`` (default: its ``q0`` position; xy and z weighted separately), the
-    pelvis upright and the joints near ``posture`` (default: ``q0``'s)."""
+    pelvis upright and the joints near ``posture`` (default: ``q0``'s). ``hand_rotations``: ``{frame: (R, w)}``, the
+    frame's rotation error ``log3(R R_frame^T)`` (world axes) weighted per axis by ``w`` (3,), e.g. ``(w, w, 0)``
+    to ask for a tilt and leave the heading free."""
     w = weights or IKWeights()
+    rotations = {}
+    for frame, (R, axis_w) in (hand_rotations or {}).items():
+        R, axis_w = np.asarray(R, dtype=float), np.asarray(axis_w, dtype=float)
+        if R.shape != (3, 3) or axis_w.shape != (3,) or not (np.isfinite(axis_w).all() and (axis_w >= 0).all()):
+            raise ValueError(f"hand_rotations[{frame!r}] must be (3x3 rotation, 3 finite weights >= 0)")
+        rotations[robot.frame_id(frame)] = (R, np.sqrt(axis_w))
     model = robot.model
     data = model.createData()
     for frame in hand_targets:
@@ -89,6 +98,9 @@ def whole_body_ik(
             fid = robot.frame_id(frame)
             rows.append(np.sqrt(w.hands) * pin.getFrameJacobian(model, data, fid, _LWA)[:3])
             errs.append(np.sqrt(w.hands) * (np.asarray(target) - data.oMf[fid].translation))
+        for fid, (R, sqrt_w) in rotations.items():
+            rows.append(sqrt_w[:, None] * pin.getFrameJacobian(model, data, fid, _LWA)[3:])
+            errs.append(sqrt_w * pin.log3(R @ data.oMf[fid].rotation.T))
         pid = robot.frame_id("pelvis")
         rows.append(np.sqrt(w.pelvis_orientation) * pin.getFrameJacobian(model, data, pid, _LWA)[3:])
         errs.append(np.sqrt(w.pelvis_orientation) * pin.log3(pelvis_R @ data.oMf[pid].rotation.T))

@@ -21,7 +21,7 @@ from numpy.typing import NDArray
 from controllers.expert import FsmCommand, FsmConfig, FsmInputs, LocoManipStateMachine, Phase
 from controllers.frames import from_frame, pelvis_frame, rz
 from controllers.gait import GaitConfig, Pose2D
-from controllers.ik import whole_body_ik
+from controllers.ik import IKWeights, whole_body_ik
 from controllers.locomotion import GaitTracker
 from controllers.qp import WbcSolution
 from controllers.recovery import RecoveryConfig, StepRecovery
@@ -120,6 +120,8 @@ class LocoManipExpert:
         self._pelvis_plan: TimedSegment | None = None
         self._plans_seen = 0
         self.stand_posture = self.controller.posture.joints_ref.copy()
+        self._stand_com_z = float(self.controller.com.position_ref[2])
+        self._crouched = False  # PLACE lowered the CoM (RETREAT raises it again)
         self._steps_before = 0  # steps of the walks finished before the present one
         self.grasp_com_shift_m: NDArray[np.float64] | None = None  # combined - robot CoM at the weld
         self.command: FsmCommand | None = None
@@ -286,14 +288,14 @@ class LocoManipExpert:
             task.weights = self._hand_weights
         task.set_reference(pin.SE3(R, p), np.concatenate([v, w]), np.concatenate([a, wa]), check=False)
 
-    def _leveled(self, frame: str) -> NDArray[np.float64]:
+    def _leveled(self, frame: str, max_tilt: float | None = None) -> NDArray[np.float64]:
         """The rotation of ``frame`` (the hand's, holding the object) that would bring the held object's up axis to
         within ``place_max_tilt`` of the vertical: its present rotation turned about the horizontal axis
         ``up x z`` by the tilt beyond that (the orientation error is then horizontal: the tilt rows only)."""
         up = self.sim.data.xmat[self.sim.handles.object_body].reshape(3, 3)[:, 2]  # privileged, as its pose
         axis = np.cross(up, (0.0, 0.0, 1.0))
         sin = float(np.linalg.norm(axis))
-        excess = math.atan2(sin, float(up[2])) - self.place_max_tilt
+        excess = math.atan2(sin, float(up[2])) - (self.place_max_tilt if max_tilt is None else max_tilt)
         R = self.robot.placement(self.robot.frame_id(frame)).rotation
         if excess <= 0.0 or sin < 1e-9:
             return R
@@ -309,18 +311,40 @@ class LocoManipExpert:
     def _plan_body(self, t: float) -> None:
         """Whole-body plan for the hand path the state machine just planned: an IK configuration with the hand at
         the path's end (feet and CoM where their references are) gives the posture and pelvis orientation the
-        posture and pelvis tasks move to over the same duration, so that no task fights the hand at the end."""
+        posture and pelvis tasks move to over the same duration, so that no task fights the hand at the end.
+
+        PLACE with the leveling on plans for the press's end instead (the object resting on the surface), with the
+        object upright (the QP's tilt rows then allow ``place_max_tilt``) and the CoM height free: the 5-DOF arm
+        reaches a low table with the object upright only from a crouch, which the CoM task (it holds the height)
+        would otherwise forbid (the heavy 1.2 kg box on a 0.685 m table: the press stalled 2.4 cm above the
+        surface, 8 s, a PLACE timeout). The CoM reference goes down to the plan's height (never up); RETREAT
+        takes it back to the stand height."""
         frame, point, goal, duration = self.fsm.hand_path
         c, robot = self.controller, self.robot
         if frame == "walk":
             goal = from_frame(pelvis_frame(robot), goal)
         target_frame = PAYLOAD_FRAME if point == "object" else GRASP_HAND
+        phase = self.fsm.phase
+        rotations = None
+        if self.place_max_tilt is not None and phase is Phase.PLACE and self.sim.grasp_active:
+            goal = goal - np.array([0.0, 0.0, self.fsm_config.place_clearance_m])
+            w = IKWeights().hands * self.tilt_weight / float(self._hand_weights[0])  # the QP's tilt:position ratio
+            rotations = {target_frame: (self._leveled(target_frame, 0.0), np.array([w, w, 0.0]))}
+        com_now = c.com.position_ref.copy()
         q, v = robot.q.copy(), robot.v.copy()
-        plan = whole_body_ik(robot, q, {target_frame: goal}, com_target=c.com.position_ref.copy())
+        plan = whole_body_ik(robot, q, {target_frame: goal}, hand_rotations=rotations, com_target=com_now)
         self._posture_plan = TimedSegment(t, QuinticSegment.between(c.posture.joints_ref.copy(), plan.q[7:], duration))
         pelvis = robot.fk_frame(plan.q, "pelvis").rotation  # moves the model to plan.q ...
         self._pelvis_plan = TimedSegment(t, SO3Path(c.pelvis.rotation_ref.copy(), pelvis, duration))
         robot.update(q, v)  # ... and back to the present state
+        height = None
+        if rotations is not None and plan.com[2] < com_now[2]:
+            height, self._crouched = float(plan.com[2]), True
+        elif phase is Phase.RETREAT and self._crouched:
+            height, self._crouched = self._stand_com_z, False
+        if height is not None:
+            end = np.array([com_now[0], com_now[1], height])
+            self._com_plan = TimedSegment(t, QuinticSegment.between(com_now, end, duration))
 
     def _from_walk_frame(self, p, R_rel, v, a):
         """Walk-frame (pelvis xy and heading; z absolute) pose/velocity/acceleration in the world. The frame's

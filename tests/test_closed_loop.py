@@ -1,6 +1,7 @@
 """Closed loop on MuJoCo physics: the QP every 2 ms keeps the G1 standing, reaches, recovers from a push."""
 
 import numpy as np
+import pinocchio as pin
 import pytest
 
 from controllers.ik import whole_body_ik
@@ -78,6 +79,28 @@ def test_whole_body_ik_reaches_and_keeps_feet():
         np.testing.assert_allclose(robot.fk_frame(plan.q, f).translation, p0, atol=1e-3)
     np.testing.assert_allclose(plan.com[:2], robot.com(q0)[:2], atol=2e-3)
     assert np.all(plan.q[7:] >= robot.q_lower) and np.all(plan.q[7:] <= robot.q_upper)
+
+
+def test_whole_body_ik_rotation_rows():
+    """``hand_rotations``: zero weights change nothing; weighted tilt rows bring the hand's tilt to the target's
+    (world x and y of the rotation error) with the position still reached; a malformed target is refused."""
+    _, ctrl, _ = standing_setup()
+    robot = ctrl.robot
+    q0 = robot.q.copy()
+    hand = "left_rubber_hand"
+    T0 = robot.fk_frame(q0, hand)
+    target = T0.translation + np.array([0.12, 0.05, -0.08])
+    R_goal = pin.exp3(np.array([np.radians(20.0), 0.0, 0.0])) @ T0.rotation
+    plain = whole_body_ik(robot, q0, {hand: target})
+    zero = whole_body_ik(robot, q0, {hand: target}, hand_rotations={hand: (R_goal, np.zeros(3))})
+    np.testing.assert_allclose(zero.q, plain.q, atol=1e-9)  # the same solve (BLAS summation order aside)
+    tilted = whole_body_ik(robot, q0, {hand: target}, hand_rotations={hand: (R_goal, np.array([1e3, 1e3, 0.0]))})
+    assert tilted.hand_errors_m[hand] < 2e-3
+    err = pin.log3(R_goal @ robot.fk_frame(tilted.q, hand).rotation.T)
+    err_plain = pin.log3(R_goal @ robot.fk_frame(plain.q, hand).rotation.T)
+    assert np.linalg.norm(err[:2]) < np.radians(1.0) < np.linalg.norm(err_plain[:2])
+    with pytest.raises(ValueError, match="hand_rotations"):
+        whole_body_ik(robot, q0, {hand: target}, hand_rotations={hand: (R_goal, np.array([1.0, -1.0, 0.0]))})
 
 
 def test_walks_five_steps_forward():

@@ -452,3 +452,41 @@ def test_placing_turns_a_tilted_object_back_to_the_allowed_tilt_only(sim):
         LocoManipExpert(sim, place_max_tilt_deg=95.0)
     with pytest.raises(ValueError, match="tilt_weight"):
         LocoManipExpert(sim, tilt_weight=0.0)
+
+
+def test_placing_low_with_the_object_upright_plans_a_crouch_and_the_retreat_stands_up(sim):
+    """PLACE's body plan with the leveling on: the held object upright at a surface 15 cm lower than where it is
+    needs the CoM lower (the CoM reference goes down over the descent); without the leveling the CoM holds (the
+    arm tilts the object instead); RETREAT takes the CoM back to the stand height."""
+    from types import SimpleNamespace
+
+    import mujoco
+
+    from g1_locomanip_env.expert import GRASP_HAND, LocoManipExpert
+
+    def placing_expert(max_tilt):
+        sim.reset()
+        expert = LocoManipExpert(sim, place_max_tilt_deg=max_tilt)
+        m, d = sim.model, sim.data
+        adr = m.jnt_qposadr[m.body_jntadr[sim.handles.object_body]]
+        hand = expert.robot.placement(expert.robot.frame_id(GRASP_HAND)).translation
+        d.qpos[adr:adr + 3] = hand - (0.0, 0.0, 0.13)  # hanging under the hand, as carried
+        mujoco.mj_forward(m, d)
+        expert._switch_grasp(True, 0.0)
+        low = d.xpos[sim.handles.object_body] - (0.0, 0.0, 0.15 - expert.fsm_config.place_clearance_m)
+        expert.fsm = SimpleNamespace(phase=Phase.PLACE, hand_path=("world", "object", low, 1.5))
+        expert._com_plan = None
+        expert._plan_body(0.0)
+        return expert
+
+    leveled = placing_expert(15.0)
+    z0 = leveled.controller.com.position_ref[2]
+    start, end = leveled._com_plan.sample(0.0)[0], leveled._com_plan.sample(1.5)[0]
+    assert start[2] == pytest.approx(z0) and end[2] < z0 - 0.02
+    np.testing.assert_allclose(end[:2], start[:2])  # straight down: the balance is the CoM task's as before
+    leveled.controller.com.set_reference(end)
+    up = leveled.robot.placement(leveled.robot.frame_id(GRASP_HAND)).translation + (0.0, 0.0, 0.08)
+    leveled.fsm = SimpleNamespace(phase=Phase.RETREAT, hand_path=("world", "hand", up, 0.8))
+    leveled._plan_body(1.5)
+    assert leveled._com_plan.sample(2.3)[0][2] == pytest.approx(leveled._stand_com_z)
+    assert placing_expert(None)._com_plan is None

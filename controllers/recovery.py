@@ -32,11 +32,12 @@ the feet, the remaining steps are dropped and the DCM is brought to rest over th
 again from there. Standing again: the standing CoM task back, its reference at rest over the feet, the standing
 posture gains. The feet stay where the steps put them.
 
-Measured (``push_sweep.py --step-recovery --forces ...``: README): 0.1 s pushes up to 180 N from eight directions
-are recovered; forward and forward-diagonal pushes far above the no-step limit are caught in one step; 200 N backward
-needs steps longer than the G1 makes in time. The quick steps (0.05 s weight shift, 0.25 s swing: the foot lands
-when the DCM has diverged 1.35x less than with 0.08 and 0.3 s) and the sideways overshoot took three grids of
-pushes between 100 and 205 N from 77/88, 42/48 and 24/35 recovered to 85, 44 and 33 (README).
+Measured (``push_sweep.py --step-recovery --forces ...``: README): 0.1 s pushes up to 200 N from eight directions
+are recovered; forward and forward-diagonal pushes far above the no-step limit are caught in one step. The quick
+steps (0.05 s weight shift, 0.2 s swing: the foot lands when the DCM has diverged 1.6x less than with 0.08 and
+0.3 s) and the sideways overshoot took three grids of pushes between 100 and 205 N from 77/88, 42/48 and 24/35
+recovered to 88, 47 and 30 (README: a 0.25 s swing gave 85, 44 and 33; the third grid's backward diagonals
+between the eight directions are what the quicker swing loses).
 """
 
 from __future__ import annotations
@@ -70,7 +71,7 @@ class RecoveryConfig:
     max_hold_s: float = 0.1
     check_period_s: float = 0.004
     weight_shift_s: float = 0.05
-    single_support_s: float = 0.25
+    single_support_s: float = 0.2
     double_support_s: float = 0.06
     final_double_support_s: float = 0.5
     final_settle_s: float = 0.5

@@ -314,11 +314,11 @@ class LocoManipExpert:
         posture and pelvis tasks move to over the same duration, so that no task fights the hand at the end.
 
         PLACE with the leveling on plans for the press's end instead (the object resting on the surface), with the
-        object upright (the QP's tilt rows then allow ``place_max_tilt``) and the CoM height free: the 5-DOF arm
-        reaches a low table with the object upright only from a crouch, which the CoM task (it holds the height)
-        would otherwise forbid (the heavy 1.2 kg box on a 0.685 m table: the press stalled 2.4 cm above the
-        surface, 8 s, a PLACE timeout). The CoM reference goes down to the plan's height (never up); RETREAT
-        takes it back to the stand height."""
+        object upright (the QP's tilt rows then allow ``place_max_tilt``) and the CoM's height weighted like its
+        horizontal position instead of held: planned for the hand's position alone, the body left the 5-DOF arm
+        unable to get the object lower upright (the heavy 1.2 kg box on a 0.685 m table: the press stalled 2.4 cm
+        above the surface for 8 s, a PLACE timeout). The CoM reference follows the plan's height down (never up);
+        RETREAT takes it back to the stand height."""
         frame, point, goal, duration = self.fsm.hand_path
         c, robot = self.controller, self.robot
         if frame == "walk":
@@ -332,7 +332,10 @@ class LocoManipExpert:
             rotations = {target_frame: (self._leveled(target_frame, 0.0), np.array([w, w, 0.0]))}
         com_now = c.com.position_ref.copy()
         q, v = robot.q.copy(), robot.v.copy()
-        plan = whole_body_ik(robot, q, {target_frame: goal}, hand_rotations=rotations, com_target=com_now)
+        # PLACE: the CoM height weighted as its horizontal position, so the plan crouches only as far as the hand needs
+        weights = None if rotations is None else replace(IKWeights(), com_z=IKWeights().com_xy)
+        plan = whole_body_ik(robot, q, {target_frame: goal}, hand_rotations=rotations, com_target=com_now,
+                             weights=weights)
         self._posture_plan = TimedSegment(t, QuinticSegment.between(c.posture.joints_ref.copy(), plan.q[7:], duration))
         pelvis = robot.fk_frame(plan.q, "pelvis").rotation  # moves the model to plan.q ...
         self._pelvis_plan = TimedSegment(t, SO3Path(c.pelvis.rotation_ref.copy(), pelvis, duration))

@@ -123,20 +123,21 @@ bridge, the robot's Pinocchio model); ``env.unwrapped.model``, ``.data``, ``.rob
 Importing the package registers the nominal task and four perturbed variants (``g1_locomanip_env.TASKS``; each is
 this env with a ``perturbation`` kwarg, which a ``perturbation=`` given to ``gym.make`` replaces). The expert's
 success (residual mode, held-out scenes from seed 5000, ``scripts/evaluate.py --env ID --policy expert --episodes N
---seed 5000``; 2026-12-18, Heavy and Slippery before the expert leveled the box while placing it; Push and Hard
-re-measured with it, 2026-12-20: Push 10/10 as before, Hard 0/10 from 2/10 with 1 fall, see the README):
+--seed 5000``; 2026-12-20, with the expert's leveling and upright body plan while placing; see the README):
 
 ==========================  ==============================================================  =================
 id                          perturbation (not known to the controllers)                      expert
 ==========================  ==============================================================  =================
-``G1LocoManip-v0``          none                                                             40/40 (seed 500)
-``G1LocoManip-Heavy-v0``    a 1.2 kg object (the scenes' 0.3-1.0 kg is what the controllers   37/100
+``G1LocoManip-v0``          none                                                             40/40 (seed 500) [1]
+``G1LocoManip-Heavy-v0``    a 1.2 kg object (the scenes' 0.3-1.0 kg is what the controllers   39/100
                             believe)
-``G1LocoManip-Push-v0``     40 N x 0.1 s on the pelvis every 2.5 s while the object is held,  10/10 (12-20)
+``G1LocoManip-Push-v0``     40 N x 0.1 s on the pelvis every 2.5 s while the object is held,  10/10
                             each from its own direction
 ``G1LocoManip-Slippery-v0`` floor, table and object friction x 0.5                            10/10
-``G1LocoManip-Hard-v0``     all three                                                        0/10 (12-20)
+``G1LocoManip-Hard-v0``     all three                                                        3/10
 ==========================  ==============================================================  =================
+
+[1] before the leveling; the nominal capstone sweep with it: 40/40 (README).
 
 ## Version history
 * v0: residual, task and torque action modes; proprioception, object, target, phase, contacts.

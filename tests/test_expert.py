@@ -479,14 +479,17 @@ def test_placing_low_with_the_object_upright_plans_a_crouch_and_the_retreat_stan
         expert._plan_body(0.0)
         return expert
 
-    leveled = placing_expert(15.0)
-    z0 = leveled.controller.com.position_ref[2]
-    start, end = leveled._com_plan.sample(0.0)[0], leveled._com_plan.sample(1.5)[0]
-    assert start[2] == pytest.approx(z0) and end[2] < z0 - 0.02
-    np.testing.assert_allclose(end[:2], start[:2])  # straight down: the balance is the CoM task's as before
-    leveled.controller.com.set_reference(end)
-    up = leveled.robot.placement(leveled.robot.frame_id(GRASP_HAND)).translation + (0.0, 0.0, 0.08)
-    leveled.fsm = SimpleNamespace(phase=Phase.RETREAT, hand_path=("world", "hand", up, 0.8))
-    leveled._plan_body(1.5)
-    assert leveled._com_plan.sample(2.3)[0][2] == pytest.approx(leveled._stand_com_z)
-    assert placing_expert(None)._com_plan is None
+    try:
+        leveled = placing_expert(15.0)
+        z0 = leveled.controller.com.position_ref[2]
+        start, end = leveled._com_plan.sample(0.0)[0], leveled._com_plan.sample(1.5)[0]
+        assert start[2] == pytest.approx(z0) and end[2] < z0 - 0.02
+        np.testing.assert_allclose(end[:2], start[:2])  # straight down: the balance is the CoM task's as before
+        leveled.controller.com.set_reference(end)
+        up = leveled.robot.placement(leveled.robot.frame_id(GRASP_HAND)).translation + (0.0, 0.0, 0.08)
+        leveled.fsm = SimpleNamespace(phase=Phase.RETREAT, hand_path=("world", "hand", up, 0.8))
+        leveled._plan_body(1.5)
+        assert leveled._com_plan.sample(2.3)[0][2] == pytest.approx(leveled._stand_com_z)
+        assert placing_expert(None)._com_plan is None
+    finally:
+        sim.reset()  # the weld off and the payload out of the robot model: the session's sim is shared

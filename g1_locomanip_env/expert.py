@@ -291,7 +291,8 @@ class LocoManipExpert:
     def _leveled(self, frame: str, max_tilt: float | None = None) -> NDArray[np.float64]:
         """The rotation of ``frame`` (the hand's, holding the object) that would bring the held object's up axis to
         within ``place_max_tilt`` of the vertical: its present rotation turned about the horizontal axis
-        ``up x z`` by the tilt beyond that (the orientation error is then horizontal: the tilt rows only)."""
+        ``up x z`` by the tilt beyond that (the orientation error is then horizontal: the tilt rows only).
+        ``max_tilt`` (rad) replaces ``place_max_tilt`` (0: upright, as PLACE's body plan asks)."""
         up = self.sim.data.xmat[self.sim.handles.object_body].reshape(3, 3)[:, 2]  # privileged, as its pose
         axis = np.cross(up, (0.0, 0.0, 1.0))
         sin = float(np.linalg.norm(axis))

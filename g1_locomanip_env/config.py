@@ -372,7 +372,9 @@ class RewardConfig:
     effort: float = 0.01
     approach_scale_m: float = 0.2
     carry_scale_m: float = 0.3
-    lift_m: float = 0.08
+    #: the lift the progress counts up to: the expert's (``FsmConfig.lift_m``), above the 8 cm that counts as lifted,
+    #: so a box that sags short of the expert's lift still has progress to make (the heavy task's gap)
+    lift_m: float = 0.10
 
     def __post_init__(self) -> None:
         for name in ("approach", "grasp", "lift", "carry", "place", "success", "fall", "drop", "effort"):

@@ -159,3 +159,15 @@ def test_criteria_are_validated():
         TaskCriteria(drop_height_m=-0.1)
     with pytest.raises(ValueError, match="lift_m"):
         TaskCriteria(lift_m=0.0)
+
+
+def test_lift_progress_counts_up_to_the_experts_lift_past_the_lifted_mark():
+    """A box held 8.5 cm up is lifted (the task's 8 cm) but short of the expert's 10 cm lift: raising it to the
+    expert's height still earns the lift term (a heavier box that sags there has progress to make)."""
+    rc, criteria = RewardConfig(), TaskCriteria()
+    assert rc.lift_m == FsmConfig().lift_m > criteria.lift_m
+    sagged = _status_at(stage=2, held=True, lift_m=0.085, lifted=True, placement_error_m=0.3)
+    full = replace(sagged, lift_m=0.10)
+    assert progress(sagged, rc)["lift"] == pytest.approx(0.85)
+    assert reward_terms(sagged, full, 0.0, rc)["lift"] == pytest.approx(rc.lift * 0.15)
+    assert progress(replace(full, lift_m=0.13), rc)["lift"] == 1.0  # no more for lifting past it

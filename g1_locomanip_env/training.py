@@ -92,6 +92,8 @@ class TrainConfig:
     n_epochs: int = 10
     learning_rate: float | None = None
     gamma: float = 0.999
+    #: PPO: GAE's lambda, the horizon over which an action's advantage is credited (1 / (1 - gamma * lambda) steps)
+    gae_lambda: float = 0.95
     log_std_init: float = -4.0
     #: the hand residual's own initial log-std (None: ``log_std_init``): exploration where the perturbations are met
     hand_log_std_init: float | None = -2.0
@@ -112,7 +114,8 @@ class TrainConfig:
     critic_warmup_steps: int = 16_384
     # evaluation and checkpoints
     eval_freq: int = 50_000
-    eval_episodes: int = 2
+    #: 0: none (the held-out evaluation is ``scripts/evaluate.py``'s; one inside a time-limited run spends its budget)
+    eval_episodes: int = 0
     eval_seed: int = 0
     eval_max_steps: int | None = None
     checkpoint_freq: int = 50_000
@@ -153,6 +156,8 @@ class TrainConfig:
             raise _bad("time_limit_minutes", "a finite number > 0 or None", self.time_limit_minutes)
         if not 0 < self.gamma <= 1:
             raise _bad("gamma", "in (0, 1]", self.gamma)
+        if not 0 <= self.gae_lambda <= 1:
+            raise _bad("gae_lambda", "in [0, 1]", self.gae_lambda)
         if not self.net_arch or any(isinstance(n, bool) or not isinstance(n, int) or n < 1 for n in self.net_arch):
             raise _bad("net_arch", "one or more layer sizes >= 1", self.net_arch)
         object.__setattr__(self, "net_arch", tuple(self.net_arch))
@@ -452,7 +457,7 @@ def train(config: TrainConfig, *, started_at: float | None = None) -> dict[str, 
     net = list(c.net_arch)
     if c.algo == "ppo":
         hyper = dict(n_steps=c.n_steps, batch_size=c.batch_size, n_epochs=c.n_epochs, learning_rate=c.learning_rate,
-                     gamma=c.gamma, gae_lambda=0.95, clip_range=0.2, ent_coef=c.ent_coef, vf_coef=0.5,
+                     gamma=c.gamma, gae_lambda=c.gae_lambda, clip_range=0.2, ent_coef=c.ent_coef, vf_coef=0.5,
                      max_grad_norm=0.5, target_kl=c.target_kl if c.target_kl > 0 else None,
                      use_sde=c.use_sde, sde_sample_freq=c.sde_sample_freq if c.use_sde else -1,
                      policy_kwargs=dict(net_arch=dict(pi=net, vf=net), log_std_init=c.log_std_init,

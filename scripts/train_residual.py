@@ -33,7 +33,11 @@ first policy updates follow advantages of a critic trained on the expert's own r
 Observations and rewards are normalised (``VecNormalize``). PPO: 1024 steps per env and rollout (two envs: about
 one episode), minibatches of 256, 10 epochs, a learning rate of 2e-4 with ``--target-kl`` 0.15, ``--gamma`` 0.999
 (a 20 s horizon at 50 Hz: the lift's payoff, the carry, the placement and the success, comes 5-15 s after it; at
-0.99 it is out of sight), GAE 0.95, nets (64, 64), no entropy bonus.
+0.99 it is out of sight), GAE 0.95 (``--gae-lambda``; 0.99, to credit the lift's payoff over 2 s instead of 0.4 s,
+tried with the reward's earlier 8 cm lift term: rollout success 0.51 at 100k steps, and no lift residual), nets
+(64, 64), no entropy bonus. The reward's lift term counts up to the expert's 10 cm lift (``RewardConfig.lift_m``),
+past the 8 cm that counts as lifted: a heavier box that sags short of it still has progress to make, paid as it
+rises (with it the same recipe went from 54/100 to 85/100 on the heavy task: README).
 SAC (not tuned):
 the same start (mean layer, log-std layer at ``--log-std-init``), target entropy that of the initial noise so
 entropy tuning does not widen it, and no uniform-random warm-up (``learning_starts`` 0).
@@ -108,6 +112,8 @@ def main(argv: list[str] | None = None) -> int:
                     help="default PPO 2e-4, SAC 3e-4")
     hp.add_argument("--gamma", type=positive_float("--gamma"), default=d.gamma,
                     help="discount, in (0, 1] (default 0.999: a 20 s horizon at 50 Hz; also VecNormalize's)")
+    hp.add_argument("--gae-lambda", type=finite_float("--gae-lambda"), default=d.gae_lambda,
+                    help=f"PPO: GAE's lambda, in [0, 1] (default {d.gae_lambda})")
     hp.add_argument("--log-std-init", type=finite_float("--log-std-init"), default=d.log_std_init,
                     help="initial log std of the actions (default -4)")
     hp.add_argument("--hand-log-std-init", type=finite_float("--hand-log-std-init"), default=d.hand_log_std_init,
@@ -139,7 +145,8 @@ def main(argv: list[str] | None = None) -> int:
     ev.add_argument("--eval-freq", type=non_negative_int("--eval-freq"), default=d.eval_freq,
                     help="evaluate every N env steps (0: only at the end)")
     ev.add_argument("--eval-episodes", type=non_negative_int("--eval-episodes"), default=d.eval_episodes,
-                    help="episodes per evaluation (0: none; default 2)")
+                    help="episodes per evaluation (default 0: none; the held-out evaluation is evaluate.py's, "
+                         "and an evaluation inside a --time-limit-minutes run spends its budget)")
     ev.add_argument("--eval-seed", type=non_negative_int("--eval-seed"), default=d.eval_seed,
                     help="evaluation scenes: seeds EVAL_SEED, +1, ... (default 0)")
     ev.add_argument("--eval-max-steps", type=positive_int("--eval-max-steps"), default=d.eval_max_steps,
@@ -156,6 +163,7 @@ def main(argv: list[str] | None = None) -> int:
             algo=args.algo, total_timesteps=args.total_timesteps, time_limit_minutes=args.time_limit_minutes,
             n_envs=args.n_envs, seed=args.seed, out=args.out, start_method=args.start_method, n_steps=args.n_steps,
             batch_size=args.batch_size, n_epochs=args.n_epochs, learning_rate=args.learning_rate, gamma=args.gamma,
+            gae_lambda=args.gae_lambda,
             log_std_init=args.log_std_init, hand_log_std_init=args.hand_log_std_init, use_sde=args.use_sde,
             sde_sample_freq=args.sde_sample_freq, learn_actions=args.learn_actions,
             action_head=args.action_head, target_kl=args.target_kl,

@@ -168,6 +168,7 @@ def test_evaluate_script_json_and_table(tmp_path):
     ({"algo": "td3"}, "--algo (algo) must be one of"),
     ({"ent_coef": "auto"}, "--ent-coef (ent_coef) must be a number >= 0"),
     ({"gamma": 1.5}, "--gamma (gamma) must be in"),
+    ({"gae_lambda": -0.1}, "--gae-lambda (gae_lambda) must be in"),
     ({"eval_episodes": -1}, "--eval-episodes (eval_episodes) must be an integer >= 0"),
     ({"algo": "sac", "use_sde": True}, "--use-sde (use_sde) is implemented for ppo only"),
     ({"sde_sample_freq": 0}, "--sde-sample-freq (sde_sample_freq) must be an integer >= 1"),

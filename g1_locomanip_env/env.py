@@ -123,23 +123,22 @@ bridge, the robot's Pinocchio model); ``env.unwrapped.model``, ``.data``, ``.rob
 Importing the package registers the nominal task and four perturbed variants (``g1_locomanip_env.TASKS``; each is
 this env with a ``perturbation`` kwarg, which a ``perturbation=`` given to ``gym.make`` replaces). The expert's
 success (residual mode, held-out scenes from seed 5000, ``scripts/evaluate.py --env ID --policy expert --episodes N
---seed 5000``; with the expert's leveling and upright body plan while placing and its pelvis held upright,
-2026-12-21; Push and Slippery 2026-12-20, before the upright pelvis; see the README):
+--seed 5000``; 2026-12-20/21, with the expert's leveling and upright body plan while placing; see the README):
 
 ==========================  ==============================================================  =================
 id                          perturbation (not known to the controllers)                      expert
 ==========================  ==============================================================  =================
 ``G1LocoManip-v0``          none                                                             40/40
-``G1LocoManip-Heavy-v0``    a 1.2 kg object (the scenes' 0.3-1.0 kg is what the controllers   38/100
+``G1LocoManip-Heavy-v0``    a 1.2 kg object (the scenes' 0.3-1.0 kg is what the controllers   39/100
                             believe)
 ``G1LocoManip-Push-v0``     40 N x 0.1 s on the pelvis every 2.5 s while the object is held,  10/10
                             each from its own direction
 ``G1LocoManip-Slippery-v0`` floor, table and object friction x 0.5                            10/10
-``G1LocoManip-Hard-v0``     all three                                                        39/100
+``G1LocoManip-Hard-v0``     all three                                                        38/100
 ==========================  ==============================================================  =================
 
 A residual PPO policy trained for 30 minutes on Heavy (``scripts/train_residual.py`` defaults, README "The
-benchmark"), on the same scenes: Heavy 83/100, Hard 76/100 (10 falls while carrying, the expert's 2), nominal 40/40.
+benchmark"), on the same scenes: Heavy 85/100, Hard 71/100 (16 falls while carrying, the expert's 4), nominal 40/40.
 
 ## Version history
 * v0: residual, task and torque action modes; proprioception, object, target, phase, contacts.

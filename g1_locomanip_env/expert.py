@@ -40,11 +40,8 @@ _ZERO3 = np.zeros(3)
 
 GRASP_HAND = PAYLOAD_HAND
 #: The capstone's controller: the default weights, a stiffer hand (kp 400: the reach error at the grasp is the
-#: hand task's steady-state error against posture and balance) and the pelvis's orientation weighted 100 (the
-#: default 10 is a hundredth of the CoM's: carrying under pushes, the QP bought CoM acceleration by pitching and
-#: rolling the pelvis, up to 20-30 deg over the steps after a push, and the robot fell; README, the capstone's
-#: design points).
-EXPERT_WBC_CONFIG = WbcConfig(hands=TaskGains(kp=400.0, weight=10.0), pelvis=TaskGains(kp=100.0, weight=100.0))
+#: hand task's steady-state error against posture and balance).
+EXPERT_WBC_CONFIG = WbcConfig(hands=TaskGains(kp=400.0, weight=10.0))
 
 
 class LocoManipExpert:

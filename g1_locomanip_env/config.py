@@ -92,7 +92,8 @@ class SceneConfig:
     #: Heading of the robot placing the object (deg from +x towards +y): the place table's side the robot works
     #: from. 0: the table is ahead, like the pick table; 180: behind the robot's start (:func:`layout_scene`).
     place_heading_deg: float = 0.0
-    #: Sliding friction coefficients (MuJoCo takes the larger of the two geoms in contact).
+    #: Sliding friction coefficients. The floor's is the feet's on it (the floor geom has priority, so its
+    #: coefficients govern its contacts); between the object and a table MuJoCo takes the larger of the two.
     floor_friction: float = 1.0
     table_friction: float = 0.8
     object_friction: float = 0.8

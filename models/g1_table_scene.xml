@@ -27,7 +27,10 @@
   <worldbody>
     <light name="sun" pos="0 0 4" dir="0 0 -1" directional="true" castshadow="true"/>
     <light name="fill" pos="2 -2 3" dir="-0.5 0.5 -1" diffuse="0.3 0.3 0.3" castshadow="false"/>
-    <geom name="floor" type="plane" size="0 0 0.05" material="floor" contype="1" conaffinity="14" condim="3"/>
+    <!-- priority 1: the floor's own friction (SceneConfig.floor_friction) is its contacts' friction; at equal
+         priority MuJoCo takes the larger of the two geoms', and the feet's 1.0 hid any floor below it -->
+    <geom name="floor" type="plane" size="0 0 0.05" material="floor" contype="1" conaffinity="14" condim="3"
+          priority="1"/>
     <camera name="overview" pos="0.3 -3.2 1.7" xyaxes="0.987 -0.159 0 0.053 0.326 0.944"/>
     <!-- behind the robot's left shoulder, looking at both tables: the capstone's view -->
     <camera name="capstone" pos="-1.0 2.1 1.7" xyaxes="-0.829 -0.559 0 0.190 -0.281 0.941" fovy="50"/>

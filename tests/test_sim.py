@@ -26,6 +26,27 @@ def test_scene_matches_config(sim):
     assert min(bottoms) == pytest.approx(0.0, abs=1e-9) and max(bottoms) < 1e-3
 
 
+@pytest.mark.parametrize("floor", [0.3, 1.5])
+def test_the_floors_friction_is_the_feets(sim, floor):
+    """The feet's contacts with the floor take the floor's friction, below the feet geoms' own 1.0 as above it (at
+    equal priority MuJoCo would take the larger); the object on its table takes the larger of the two."""
+    sim.reset(SceneConfig(floor_friction=floor, table_friction=0.4, object_friction=0.6))
+    m, d = sim.model, sim.data
+    for _ in range(5):  # the box settles onto its table
+        mujoco.mj_step(m, d)
+    floor_id, feet = m.geom("floor").id, {m.geom(n).id for f in FEET for n in contact_frame_names(f)}
+    found = {"feet": 0, "object": 0}
+    for c in d.contact[: d.ncon]:
+        pair = {int(c.geom1), int(c.geom2)}
+        if floor_id in pair and pair & feet:
+            assert c.friction[0] == pytest.approx(floor)
+            found["feet"] += 1
+        elif m.geom("object_geom").id in pair:
+            assert c.friction[0] == pytest.approx(0.6)
+            found["object"] += 1
+    assert found["feet"] >= 4 and found["object"] >= 1
+
+
 def test_reset_rebuilds_for_a_new_scene_only(sim):
     sim.reset(SceneConfig())
     model = sim.model

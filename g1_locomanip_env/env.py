@@ -123,7 +123,8 @@ bridge, the robot's Pinocchio model); ``env.unwrapped.model``, ``.data``, ``.rob
 Importing the package registers the nominal task and four perturbed variants (``g1_locomanip_env.TASKS``; each is
 this env with a ``perturbation`` kwarg, which a ``perturbation=`` given to ``gym.make`` replaces). The expert's
 success (residual mode, held-out scenes from seed 5000, ``scripts/evaluate.py --env ID --policy expert --episodes N
---seed 5000``; 2026-12-20/21, with the expert's leveling and upright body plan while placing; see the README):
+--seed 5000``; 2026-12-20/21, with the expert's leveling and upright body plan while placing; Slippery, Hard and the
+nominal task re-run on 2026-12-21 with the floor's friction reaching the feet; see the README):
 
 ==========================  ==============================================================  =================
 id                          perturbation (not known to the controllers)                      expert
@@ -133,12 +134,12 @@ id                          perturbation (not known to the controllers)         
                             believe)
 ``G1LocoManip-Push-v0``     40 N x 0.1 s on the pelvis every 2.5 s while the object is held,  10/10
                             each from its own direction
-``G1LocoManip-Slippery-v0`` floor, table and object friction x 0.5                            10/10
-``G1LocoManip-Hard-v0``     all three                                                        38/100
+``G1LocoManip-Slippery-v0`` floor, table and object friction x 0.5                            20/20
+``G1LocoManip-Hard-v0``     all three                                                        34/100
 ==========================  ==============================================================  =================
 
 A residual PPO policy trained for 30 minutes on Heavy (``scripts/train_residual.py`` defaults, README "The
-benchmark"), on the same scenes: Heavy 85/100, Hard 71/100 (16 falls while carrying, the expert's 4), nominal 40/40.
+benchmark"), on the same scenes: Heavy 85/100, Hard 74/100 (14 falls, the expert's 3), nominal 40/40.
 
 ## Version history
 * v0: residual, task and torque action modes; proprioception, object, target, phase, contacts.

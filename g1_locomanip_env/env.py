@@ -123,8 +123,8 @@ bridge, the robot's Pinocchio model); ``env.unwrapped.model``, ``.data``, ``.rob
 Importing the package registers the nominal task and four perturbed variants (``g1_locomanip_env.TASKS``; each is
 this env with a ``perturbation`` kwarg, which a ``perturbation=`` given to ``gym.make`` replaces). The expert's
 success (residual mode, held-out scenes from seed 5000, ``scripts/evaluate.py --env ID --policy expert --episodes N
---seed 5000``; 2026-12-20/21, with the expert's leveling and upright body plan while placing; Slippery, Hard and the
-nominal task re-run on 2026-12-21 with the floor's friction reaching the feet; see the README):
+--seed 5000``; with the expert's leveling and upright body plan while placing; every task re-run on 2026-12-21 with
+the floor's friction reaching the feet; see the README):
 
 ==========================  ==============================================================  =================
 id                          perturbation (not known to the controllers)                      expert

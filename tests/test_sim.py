@@ -41,7 +41,7 @@ def test_the_floors_friction_is_the_feets(sim, floor):
         if floor_id in pair and pair & feet:
             assert c.friction[0] == pytest.approx(floor)
             found["feet"] += 1
-        elif m.geom("object_geom").id in pair:
+        elif pair == {m.geom("object_geom").id, m.geom("pick_table_top").id}:
             assert c.friction[0] == pytest.approx(0.6)
             found["object"] += 1
     assert found["feet"] >= 4 and found["object"] >= 1

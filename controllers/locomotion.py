@@ -274,18 +274,27 @@ class GaitTracker:
         # sole corners in the sole frame (xy), per side
         self._corners = {foot.split("_")[0]: (foot_contact_points(foot) - sole_offset(foot))[:, :2] for foot in FEET}
 
-    def start(self, t: float, goal: Pose2D) -> WalkingPattern:
-        """Plan from the present stance and CoM (at rest) to ``goal``."""
+    def start(self, t: float, goal: Pose2D, *, square_up: bool = False) -> WalkingPattern:
+        """Plan from the present stance and CoM (at rest) to ``goal``. ``square_up``: where the footstep planner
+        finds no plan from this stance (the feet wider, narrower or more turned than it steps from, as a policy's
+        walking residual or a caught push can leave them), one foot first steps beside the other at the step
+        width (:meth:`_square_up`; the right foot's stance tried first, then the left's), then the plan from
+        there; ValueError if neither gives one."""
         robot = self.controller.robot
-        return self.follow(WalkingPattern(
-            self.config,
-            sole_pose4(self.controller, "left"),
-            sole_pose4(self.controller, "right"),
-            robot.com(robot.q),
-            goal,
-            t0=t,
-            swing_zmp_gain=self.swing_zmp_gain(),
-        ))
+        feet = {side: sole_pose4(self.controller, side) for side in ("left", "right")}
+        args = (self.config, feet["left"], feet["right"], robot.com(robot.q), goal)
+        try:
+            return self.follow(WalkingPattern(*args, t0=t, swing_zmp_gain=self.swing_zmp_gain()))
+        except ValueError:
+            if not square_up:
+                raise
+        for keep in ("right", "left"):
+            try:
+                return self.follow(WalkingPattern(*args, t0=t, swing_zmp_gain=self.swing_zmp_gain(),
+                                                  footsteps=self._square_up(feet, keep, goal)))
+            except ValueError:
+                continue
+        raise ValueError(f"no walk to {goal} from the feet at {feet['left']} and {feet['right']}, even squared up")
 
     def swing_zmp_gain(self) -> dict[str, NDArray[np.float64]] | None:
         """Per swinging side, :func:`swing_zmp_gain` at the configuration of this tracker's first walk (None without

@@ -245,12 +245,17 @@ class LocoManipExpert:
         if cmd.weld != sim.grasp_active:
             self._switch_grasp(cmd.weld, t)
         if cmd.walk_goal is not None:
-            if self.tracker.pattern is not None:
-                p = self.tracker.pattern
-                self._steps_before += p.steps_before + p.n_steps
-            self.tracker.start(t, cmd.walk_goal)
-            self.walk_goal, self._goal_shift = cmd.walk_goal, np.zeros(3)
-            self._com_plan = self._pelvis_plan = None  # the gait owns the CoM and the pelvis from here
+            p = self.tracker.pattern
+            done_steps = 0 if p is None else p.steps_before + p.n_steps
+            try:  # from wherever the last walk (its residual, a caught push) left the feet
+                self.tracker.start(t, cmd.walk_goal, square_up=True)
+            except ValueError as err:  # no walk there: the task ends, standing
+                self.fsm.abort(t, f"no footstep plan to the walk goal ({err})")
+                cmd = self.command = self.fsm.command(t, sim.grasp_active)
+            else:
+                self._steps_before += done_steps
+                self.walk_goal, self._goal_shift = cmd.walk_goal, np.zeros(3)
+                self._com_plan = self._pelvis_plan = None  # the gait owns the CoM and the pelvis from here
         if not cmd.walking and cmd.hand is not None and self.fsm.plan_count != self._plans_seen:
             self._plan_body(t)
         self._plans_seen = self.fsm.plan_count

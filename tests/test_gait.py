@@ -238,3 +238,34 @@ def test_swing_compensated_plan_puts_the_whole_robots_zmp_on_the_reference():
         errors[name] = worst
     assert errors["plain"] > 0.06  # 14 m/s^2 of swing acceleration: ~8 cm
     assert errors["compensated"] < 0.1 * errors["plain"]
+
+
+def test_a_walk_from_a_stance_the_planner_cannot_step_from_squares_up_first():
+    """Feet turned 40 deg apart (toes out: as a walking residual or a caught push can leave them) admit no footstep
+    plan; ``GaitTracker.start(..., square_up=True)`` first steps the left foot beside the right at the step width and
+    the right's heading, then walks from there to the goal."""
+    from controllers.locomotion import GaitTracker, sole_pose4
+    from controllers.robot_description import ACTUATED_JOINTS
+    from controllers.robot_model import G1WholeBodyModel
+    from controllers.wbc import WholeBodyController
+
+    robot = G1WholeBodyModel()  # its own: the session's model is left at its state
+    q = robot.neutral()
+    q[2] = 0.792  # the soles on the ground
+    q[7 + ACTUATED_JOINTS.index("left_hip_yaw_joint")] = 0.35
+    q[7 + ACTUATED_JOINTS.index("right_hip_yaw_joint")] = -0.35
+    robot.update(q, np.zeros(robot.model.nv))
+    c = WholeBodyController(robot)
+    tracker = GaitTracker(c, GaitConfig(dt=c.config.dt))
+    goal = Pose2D(0.0, -0.3, -0.4)
+    with pytest.raises(ValueError, match="no admissible footstep plan"):
+        tracker.start(0.0, goal)
+    pattern = tracker.start(0.0, goal, square_up=True)
+    right = sole_pose4(c, "right")
+    first = pattern.steps[0].footstep
+    assert first.side == "left" and first.pose.yaw == pytest.approx(right[3])
+    width = GaitConfig().footsteps.step_width
+    assert math.hypot(first.pose.x - right[0], first.pose.y - right[1]) == pytest.approx(width)
+    last = {st.footstep.side: st.footstep.pose for st in pattern.steps}
+    end = midpoint(last["left"], last["right"])
+    assert (end.x, end.y, end.yaw) == pytest.approx((goal.x, goal.y, goal.yaw), abs=1e-9)

@@ -50,6 +50,7 @@ __all__ = [
     "merge_results",
     "plot_success",
     "plot_title",
+    "scales_note",
     "summarize",
 ]
 
@@ -289,10 +290,38 @@ def merge_results(results: list[dict[str, Any]]) -> list[dict[str, Any]]:
                                  f"({r.get('env_id')}, {r.get('episodes')} scenes from seed {r.get('seed')})")
             merged["policies"][name] = block
         merged["wall_time_s"] = merged.get("wall_time_s", 0.0) + r.get("wall_time_s", 0.0)
+    _share_the_reference(list(groups.values()))
     for merged in groups.values():  # the reference first, as evaluate.py puts it
         blocks = merged["policies"]
         merged["policies"] = {k: blocks[k] for k in sorted(blocks, key=lambda k: k != REFERENCE_POLICY)}
     return list(groups.values())
+
+
+def _share_the_reference(groups: list[dict[str, Any]]) -> None:
+    """A residual-mode group without the expert takes the expert of a group of the same episodes but for the
+    residual scales: the expert's residual is zero, and zero at any scale is the same episode (a policy evaluated
+    with some of its channels scaled down, ``--residual-walk-mps 0``, meets the expert of the default run)."""
+    def scale_free(r: dict[str, Any]) -> str:
+        return json.dumps({k: r.get(k) for k in SAME_EPISODES_KEYS if k != "residual_scales"}, sort_keys=True)
+
+    for g in groups:
+        if REFERENCE_POLICY in g["policies"] or g.get("action_mode") != "residual":
+            continue
+        donor = next((h for h in groups if REFERENCE_POLICY in h["policies"] and scale_free(h) == scale_free(g)),
+                     None)
+        if donor is not None:
+            g["policies"] = {REFERENCE_POLICY: donor["policies"][REFERENCE_POLICY], **g["policies"]}
+
+
+def scales_note(r: dict[str, Any]) -> str:
+    """The residual scales of an evaluation where they are not the defaults, e.g. ``" (walk_mps 0, turn_rps 0)"``
+    (empty otherwise): what tells two runs of one policy apart in a table."""
+    scales = r.get("residual_scales")
+    if r.get("action_mode") != "residual" or not scales:
+        return ""
+    default = asdict(ResidualScales())
+    changed = [f"{k} {v:g}" for k, v in scales.items() if default.get(k) != v]
+    return f" ({', '.join(changed)})" if changed else ""
 
 
 def _policy_name(label: str) -> str:
@@ -318,7 +347,7 @@ def markdown_table(results: list[dict[str, Any]]) -> str:
             paired = "—" if vs is None or "mcnemar_p" not in vs else (
                 f"{vs['rescued']}/{vs['lost']} ({vs['mcnemar_p']:.3g})")
             lines.append(f"| {r.get('env_id', NOMINAL_TASK)} | {r['action_mode']} | {seeds} "
-                         f"| {_policy_name(b['policy'])} "
+                         f"| {_policy_name(b['policy'])}{'' if b['policy'] == REFERENCE_POLICY else scales_note(r)} "
                          f"| {b['successes']}/{b['episodes']} = {100 * b['success_rate']:.1f}% "
                          f"| {100 * lo:.0f}-{100 * hi:.0f}% | {diff} | {pval} | {b['falls']} | {b['drops']} "
                          f"| {b['qp_failures']} | {paired} |")

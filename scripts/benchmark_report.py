@@ -18,7 +18,7 @@ import json
 import sys
 from pathlib import Path
 
-from g1_locomanip_env.evaluation import add_comparisons, markdown_table, merge_results
+from g1_locomanip_env.evaluation import REFERENCE_POLICY, add_comparisons, markdown_table, merge_results, scales_note
 
 
 def plot(results: list[dict], path: Path) -> None:
@@ -39,7 +39,8 @@ def plot(results: list[dict], path: Path) -> None:
             ax.text(x, 2, f"{b['successes']}/{b['episodes']}", ha="center", color="white", fontsize=8)
             ticks.append(x)
             name = Path(b["policy"]).parent.name if b["kind"] in ("model", "bc", "rllib") else b["policy"]
-            labels.append(f"{name}\n{r.get('env_id', '').replace('G1LocoManip-', '')}")
+            note = "" if b["policy"] == REFERENCE_POLICY else scales_note(r).replace(", ", "\n")
+            labels.append(f"{name}{note}\n{r.get('env_id', '').replace('G1LocoManip-', '')}")
             x += 1.0
         x += 0.6
     ax.set_xticks(ticks, labels, fontsize=8)

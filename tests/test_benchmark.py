@@ -188,6 +188,18 @@ def test_the_results_table_is_generated_from_evaluation_json(tmp_path):
     assert merge_results([expert_only, {**policy_only, "seed": 6000}])[1]["seed"] == 6000  # other scenes: apart
     with pytest.raises(ValueError, match="in two evaluations of the same episodes"):
         merge_results([expert_only, expert_only])
+    # the policy with its walking channels scaled to nothing: the expert's zero residual is the same episode at
+    # any scale, so it meets the expert of the default run, and its row says its scales
+    scales = {"hand_m": 0.05, "com_m": 0.03, "walk_mps": 0.1, "turn_rps": 0.2}
+    walk_off = {**policy_only, "residual_scales": {**scales, "walk_mps": 0.0, "turn_rps": 0.0}}
+    joined = merge_results([{**expert_only, "residual_scales": scales}, walk_off])
+    assert [list(r["policies"]) for r in joined] == [["expert"], ["expert", blocks[1]["policy"]]]
+    add_comparisons(list(joined[1]["policies"].values()))
+    rows = markdown_table(joined).strip().splitlines()
+    assert "| heavy/model.zip (walk_mps 0, turn_rps 0) | 70/100 = 70.0% | 60-78% | +23.0 pts |" in rows[-1]
+    assert "| expert | 47/100" in rows[-2] and "(walk_mps" not in rows[-2]
+    task_mode = [{**r, "action_mode": "task"} for r in ({**expert_only, "residual_scales": scales}, walk_off)]
+    assert "expert" not in merge_results(task_mode)[1]["policies"]  # a task-mode expert acts: not shared
 
 
 # ---------------------------------------------------------------------------------------------------- BC

@@ -366,7 +366,9 @@ def build_dataset(out: Path, dataset_id: str, seeds: list[int], config: dict[str
     if versions != {permalink}:
         permalink += (f"; its {len(seeds)} episodes were collected by {len(versions)} code version(s) "
                       f"(episode metadata code_version): {', '.join(sorted(versions))}")
-    build_root = out / f".build-{os.getpid()}"
+    # NOTE: absolute: Minari (0.5.4) sizes a dataset by joining its root with the paths its glob of that root
+    # returns, which for a relative root doubles it (--out demos: "demos/.build/.../demos/.build/...": not found)
+    build_root = out.resolve() / f".build-{os.getpid()}"
     shutil.rmtree(build_root, ignore_errors=True)
     kwargs = config["env_kwargs"]
     description = (

@@ -297,6 +297,17 @@ def test_rerun_resumes_and_ignores_leftover_temporaries(residual, tmp_path):
     _assert_same_episodes(_dataset(residual[0]), _dataset(out), exact=False, skip=TIMING)
 
 
+def test_a_relative_output_directory_builds(residual, tmp_path, monkeypatch):
+    """``--out demos`` (relative to the working directory) builds the dataset: Minari 0.5.4 sized a dataset with a
+    relative root by a path that doubled it, so the build failed after the whole collection."""
+    shutil.copytree(residual[0] / "episodes", tmp_path / "rel" / "episodes")
+    monkeypatch.chdir(tmp_path)
+    summary = _collect(Path("rel"))
+    assert summary["collected_episodes"] == 0 and summary["resumed_episodes"] == 2
+    _assert_same_episodes(_dataset(residual[0]), _dataset(tmp_path / "rel"))
+    assert not list((tmp_path / "rel").glob(".build-*"))
+
+
 def _group_exits(pgid: int, timeout_s: float) -> bool:
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:

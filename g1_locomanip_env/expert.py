@@ -221,8 +221,9 @@ class LocoManipExpert:
         it is replanned at most once per step, when it differs from the planned one by more than ``replan``
         (m, rad). A shift the footstep planner finds no admissible plan for leaves the present plan."""
         c = self.controller
-        c.hands[GRASP_HAND].set_offset(hand_offset if hand_offset is not None and np.any(hand_offset) else None)
-        c.com.set_offset(com_offset if com_offset is not None and np.any(com_offset) else None)
+        c.hands[GRASP_HAND].set_offset(hand_offset if hand_offset is not None and np.asarray(hand_offset).any()
+                                       else None)
+        c.com.set_offset(com_offset if com_offset is not None and np.asarray(com_offset).any() else None)
         if goal_shift is None:
             return
         goal_shift = np.asarray(goal_shift, dtype=float)

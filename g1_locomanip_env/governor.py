@@ -111,7 +111,7 @@ class CriticallyDamped:
         """Advance by ``dt`` towards ``u``; returns ``x`` (the filter's own array: copy to keep it). Decayed to
         within 1e-7 of zero (and slower than 1e-6 per s) under a zero input, it snaps to exactly zero: a residual
         that returns to zero gives back the expert's own references, bit for bit."""
-        if not np.any(u):
+        if not u.any():
             if self.at_rest_at_zero:
                 return self.x
             if np.abs(self.x).max() < 1e-7 and np.abs(self.v).max() < 1e-6:
@@ -160,6 +160,11 @@ def _depth_below(sim: G1Sim, geom: int, point_z: float) -> float:
     return point_z - lowest
 
 
+def _norm(v: NDArray[np.float64]) -> float:
+    """``np.linalg.norm`` of a vector, to the bit (its sqrt of ``v . v``), without its per-call overhead."""
+    return math.sqrt(v.dot(v))
+
+
 def clamp_hand_target(sim: G1Sim, target: NDArray[np.float64], point: str, config: GovernorConfig,
                       expert: NDArray[np.float64] | None = None) -> NDArray[np.float64]:
     """A hand target (3,) made feasible (module docstring): ``point`` is what is tracked, ``"hand"`` (the hand
@@ -171,16 +176,17 @@ def clamp_hand_target(sim: G1Sim, target: NDArray[np.float64], point: str, confi
     tracked = sim.data.xpos[h.object_body] if point == "object" else hand
     # reach: from the shoulder, as far as the arm goes (plus the held object's lever)
     shoulder = robot.placement(robot.frame_id(SHOULDER_FRAME)).translation
-    reach = config.hand_reach_m + (float(np.linalg.norm(tracked - hand)) if point == "object" else 0.0)
-    limit = reach if expert is None else max(reach, float(np.linalg.norm(expert - shoulder)))
+    reach = config.hand_reach_m + (_norm(tracked - hand) if point == "object" else 0.0)
+    limit = reach if expert is None else max(reach, _norm(expert - shoulder))
     d = out - shoulder
-    dist = float(np.linalg.norm(d))
+    dist = _norm(d)
     if dist > limit:
         out = shoulder + d * (limit / dist)
     # tables: the hand's box (or the held object) stays above their tops
     geom = h.object_geom if point == "object" else h.hand_geoms[0]
     depth = _depth_below(sim, geom, float(tracked[2]))
-    half_xy = float(np.max(sim.model.geom_size[geom][:2]))
+    size = sim.model.geom_size[geom]
+    half_xy = float(max(size[0], size[1]))
     above = -config.place_press_m if point == "object" else config.table_clearance_m
     for table in (sim.scene.pick_table, sim.scene.place_table):
         if table_distance(out[:2], table, expand_m=half_xy) == 0.0:
@@ -193,17 +199,18 @@ def clamp_walk_goal(sim: G1Sim, start: Pose2D, goal: Pose2D, standoff_m: float, 
     """``goal`` cut short along the straight walk from ``start`` where it would bring the feet midpoint within
     ``standoff_m`` of a table top's rectangle (or, if the walk starts closer, closer than it starts)."""
     tables = (sim.scene.pick_table, sim.scene.place_table)
-    p0, p1 = np.array([start.x, start.y]), np.array([goal.x, goal.y])
-    floors = [min(standoff_m, table_distance(p0, t)) for t in tables]
+    # in floats: the same IEEE operations as on (2,) arrays, at a fraction of their per-call cost (once per env step)
+    x0, y0, x1, y1 = float(start.x), float(start.y), float(goal.x), float(goal.y)
+    dx, dy = x1 - x0, y1 - y0
+    floors = [min(standoff_m, table_distance((x0, y0), t)) for t in tables]
     last_ok = 0.0
     for k in range(1, samples + 1):
         s = k / samples
-        p = p0 + s * (p1 - p0)
+        p = (x0 + s * dx, y0 + s * dy)
         if any(table_distance(p, t) < floor - 1e-9 for t, floor in zip(tables, floors, strict=True)):
             break
         last_ok = s
     if last_ok == 1.0:
         return goal
-    p = p0 + last_ok * (p1 - p0)
-    return Pose2D(float(p[0]), float(p[1]), goal.yaw)
+    return Pose2D(x0 + last_ok * dx, y0 + last_ok * dy, goal.yaw)
 

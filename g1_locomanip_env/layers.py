@@ -144,7 +144,9 @@ class StepRecord:
     ticks: int = 0
 
     def add(self, tau_normalised: NDArray[np.float64], sol: WbcSolution | None) -> None:
-        self.effort += (float(np.mean(tau_normalised**2)) - self.effort) / (self.ticks + 1)
+        # np.mean's sum and division without its per-call overhead (the same bits: a pairwise sum, then / n)
+        mean_sq = float(np.add.reduce(tau_normalised * tau_normalised)) / tau_normalised.size
+        self.effort += (mean_sq - self.effort) / (self.ticks + 1)
         self.ticks += 1
         if sol is not None:
             self.solve_ms.append(sol.solve_time_ms)

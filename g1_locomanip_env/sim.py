@@ -45,7 +45,8 @@ __all__ = ["RENDER_QUALITIES", "G1Sim"]
 RENDER_QUALITIES = ("full", "fast")
 
 #: MuJoCo's warnings that it reset the simulation.
-_UNSTABLE = (mujoco.mjtWarning.mjWARN_BADQPOS, mujoco.mjtWarning.mjWARN_BADQVEL, mujoco.mjtWarning.mjWARN_BADQACC)
+_UNSTABLE = tuple(int(w) for w in (mujoco.mjtWarning.mjWARN_BADQPOS, mujoco.mjtWarning.mjWARN_BADQVEL,
+                                   mujoco.mjtWarning.mjWARN_BADQACC))
 
 
 class G1Sim:
@@ -92,6 +93,7 @@ class G1Sim:
         self.scene = scene
         self.model, self.handles = build_model(scene, self.config)
         self.data = mujoco.MjData(self.model)
+        self._warnings = self.data.warning.number  # a view of the counters (read every tick by unstable)
         self._scratch = None
         self.bridge = MujocoPinocchioBridge(self.model)
         self._stand_key = self.model.key(STAND_KEY).id
@@ -235,7 +237,8 @@ class G1Sim:
     def unstable(self) -> bool:
         """MuJoCo met a non-finite or huge position, velocity or acceleration since the reset (it then resets its
         state to the model's defaults and warns): nothing after that is physics."""
-        return any(int(self.data.warning[w].number) > 0 for w in _UNSTABLE)
+        w = self._warnings
+        return bool(w[_UNSTABLE[0]] > 0 or w[_UNSTABLE[1]] > 0 or w[_UNSTABLE[2]] > 0)
 
     @property
     def object_mass_kg(self) -> float:

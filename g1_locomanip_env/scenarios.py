@@ -344,16 +344,14 @@ def run_reach(
     offset = np.asarray(target_offset, dtype=float)
     if offset.shape != (3,) or not np.all(np.isfinite(offset)):
         raise ValueError(f"target_offset must be three finite numbers (m), got {target_offset}")
-    if not (
-        math.isfinite(seconds)
-        and math.isfinite(start_s)
-        and start_s >= 0
-        and seconds > start_s + reach_seconds
-        and reach_seconds > 0
-    ):
+    if not (math.isfinite(reach_seconds) and reach_seconds > 0):
+        raise ValueError(f"reach_seconds must be a positive duration (s), got {reach_seconds}")
+    if not (math.isfinite(start_s) and start_s >= 0):
+        raise ValueError(f"start_s must be a duration >= 0 (s), got {start_s}")
+    if not (math.isfinite(seconds) and seconds > start_s + reach_seconds):
         raise ValueError(
-            f"need seconds > start_s + reach_seconds, start_s >= 0, reach_seconds > 0; got {seconds}, "
-            f"{start_s}, {reach_seconds}"
+            f"seconds (run_scenario.py reach --seconds) must be longer than the reach, which ends at "
+            f"{start_s + reach_seconds:g} s (it starts at {start_s:g} s and takes {reach_seconds:g} s); got {seconds}"
         )
     sim, controller, loop = standing_setup(solver=solver, core=core)
     recorder = StateRecorder(sim, video, quality=video_quality)

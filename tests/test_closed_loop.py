@@ -67,6 +67,22 @@ def test_bad_scenario_arguments():
         run_reach(target_offset=(0.1, np.nan, 0.0))
 
 
+@pytest.mark.parametrize(
+    ("kwargs", "names"),
+    [
+        ({"seconds": 0.5}, ("--seconds", "ends at 1.5 s", "got 0.5")),
+        ({"seconds": float("nan")}, ("--seconds", "got nan")),
+        ({"reach_seconds": 0.0}, ("reach_seconds", "positive", "got 0.0")),
+        ({"start_s": -1.0}, ("start_s", ">= 0", "got -1.0")),
+    ],
+)
+def test_a_reach_too_short_is_a_clear_error(kwargs, names):
+    with pytest.raises(ValueError) as err:
+        run_reach(**kwargs)
+    for name in names:
+        assert name in str(err.value)
+
+
 def test_whole_body_ik_reaches_and_keeps_feet():
     _, ctrl, _ = standing_setup()
     robot = ctrl.robot

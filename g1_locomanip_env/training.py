@@ -74,14 +74,18 @@ class TrainConfig:
 
     ``batch_size``, ``learning_rate``, ``ent_coef``, ``use_sde`` and ``learn_actions`` left at None take the algorithm's
     :data:`DEFAULTS`, ``out`` ``out/residual_<algo>`` (:meth:`resolved`); ``time_limit_minutes`` None: no
-    wall-clock limit; ``eval_max_steps`` None: the env's 3000-step limit; ``target_kl`` 0: no limit;
-    ``eval_episodes`` 0: no evaluation; ``eval_freq`` 0: only the final one; ``checkpoint_freq`` 0: no checkpoints.
-    Errors name the field and its flag.
+    wall-clock limit; ``stop_at_step`` None: none; ``eval_max_steps`` None: the env's 3000-step limit;
+    ``target_kl`` 0: no limit; ``eval_episodes`` 0: no evaluation; ``eval_freq`` 0: only the final one;
+    ``checkpoint_freq`` 0: no checkpoints. Errors name the field and its flag.
     """
 
     algo: str = "ppo"
     total_timesteps: int = 1_000_000
     time_limit_minutes: float | None = None
+    #: stop at the first env step at which the run has taken this many steps, exactly where a time limit that ran
+    #: out there stops: a time-limited run is a function of its seed and the step count it reached (its summary's
+    #: ``timesteps``), so this replays it bit for bit on any machine
+    stop_at_step: int | None = None
     n_envs: int = 2
     seed: int = 0
     out: Path | None = None
@@ -151,6 +155,9 @@ class TrainConfig:
             raise _bad("verbose", "an integer", self.verbose)
         if self.eval_max_steps is not None and (not isinstance(self.eval_max_steps, int) or self.eval_max_steps < 1):
             raise _bad("eval_max_steps", "an integer >= 1 or None", self.eval_max_steps)
+        if self.stop_at_step is not None and (isinstance(self.stop_at_step, bool) or not isinstance(
+                self.stop_at_step, int) or self.stop_at_step < 1):
+            raise _bad("stop_at_step", "an integer >= 1 or None", self.stop_at_step)
         if self.time_limit_minutes is not None and not (math.isfinite(self.time_limit_minutes)
                                                         and self.time_limit_minutes > 0):
             raise _bad("time_limit_minutes", "a finite number > 0 or None", self.time_limit_minutes)
@@ -231,6 +238,20 @@ def _callbacks():
                 return False
             return True
 
+    class StepLimit(BaseCallback):
+        """Stops training at the first step at which ``steps`` env steps have been taken: where a
+        :class:`WallClockLimit` that ran out at that step stops (the same callback slot, the same return)."""
+
+        def __init__(self, steps: int) -> None:
+            super().__init__()
+            self.steps, self.reached = steps, False
+
+        def _on_step(self) -> bool:
+            if self.num_timesteps >= self.steps:
+                self.reached = True
+                return False
+            return True
+
     class SeededEvalCallback(EvalCallback):
         """``EvalCallback`` on the same scenes every time (seeds ``eval_seed``, ``eval_seed`` + 1, ...); keeps the
         history of success rates."""
@@ -301,7 +322,7 @@ def _callbacks():
                                       "success": bool(info.get("is_success", False))})
             return True
 
-    return WallClockLimit, SeededEvalCallback, CriticWarmup, EpisodeCurve
+    return WallClockLimit, StepLimit, SeededEvalCallback, CriticWarmup, EpisodeCurve
 
 
 def plot_curve(curve: list[dict[str, Any]], evaluations: list[dict[str, Any]], path: Path, title: str,
@@ -438,7 +459,7 @@ def train(config: TrainConfig, *, started_at: float | None = None) -> dict[str, 
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecNormalize
 
     torch.set_num_threads(1)
-    WallClockLimit, SeededEvalCallback, CriticWarmup, EpisodeCurve = _callbacks()
+    WallClockLimit, StepLimit, SeededEvalCallback, CriticWarmup, EpisodeCurve = _callbacks()
     perturbation, scales = c.perturbation, c.residual_scales
     factory = make_env("residual", perturbation, seed=c.seed, seeds="random", residual_scales=scales,
                        env_id=c.env_id)
@@ -491,8 +512,13 @@ def train(config: TrainConfig, *, started_at: float | None = None) -> dict[str, 
     if c.time_limit_minutes is not None:
         clock = WallClockLimit(60.0 * c.time_limit_minutes, t_start)
         callbacks.append(clock)
+    step_limit = None
+    if c.stop_at_step is not None:
+        step_limit = StepLimit(c.stop_at_step)
+        callbacks.append(step_limit)
 
-    print(f"training {c.algo.upper()} on {c.env_id}, residual mode: {c.n_envs} envs, up to {c.total_timesteps} steps"
+    print(f"training {c.algo.upper()} on {c.env_id}, residual mode: {c.n_envs} envs, up to "
+          f"{c.total_timesteps if step_limit is None else min(c.total_timesteps, c.stop_at_step)} steps"
           f"{f' or {c.time_limit_minutes:g} min' if clock else ''}, perturbation "
           f"{perturbation_dict(perturbation) if perturbation.active else 'none'}, out {out}", flush=True)
     stopped_by = "total_timesteps"
@@ -503,6 +529,8 @@ def train(config: TrainConfig, *, started_at: float | None = None) -> dict[str, 
         stopped_by = "interrupt"
     if clock is not None and clock.reached:
         stopped_by = "time_limit"
+    elif step_limit is not None and step_limit.reached:
+        stopped_by = "stop_at_step"
     train_wall = time.perf_counter() - t_train
     model.save(out / "model.zip")
     venv.save(str(out / "vecnormalize.pkl"))
@@ -524,6 +552,7 @@ def train(config: TrainConfig, *, started_at: float | None = None) -> dict[str, 
         "timesteps": int(model.num_timesteps),
         "stopped_by": stopped_by,
         "time_limit_minutes": c.time_limit_minutes,
+        "stop_at_step": c.stop_at_step,
         "train_wall_time_s": train_wall,
         "wall_time_s": time.perf_counter() - t_start,
         "steps_per_s": model.num_timesteps / train_wall if train_wall > 0 else math.nan,

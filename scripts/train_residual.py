@@ -47,8 +47,10 @@ Output in ``--out``: ``model.zip``, ``vecnormalize.pkl`` (the observation statis
 ``summary.json`` (timesteps, wall time, stop reason, hyperparameters, evaluation history, final evaluation).
 ``--time-limit-minutes`` stops training cleanly when the wall-clock budget is reached (checked every step; an
 evaluation under way finishes first) and saves the model; the final evaluation (``--eval-episodes`` episodes on
-seeds ``--eval-seed``, ``--eval-seed`` + 1, ...) runs after it. Ctrl-C also stops and saves. The library behind
-it is ``g1_locomanip_env.training``.
+seeds ``--eval-seed``, ``--eval-seed`` + 1, ...) runs after it. Ctrl-C also stops and saves. A time-limited run
+stops at whatever step count the machine reached by then; it is a function of its seed and that count
+(``timesteps`` in ``summary.json``), and ``--stop-at-step`` that count with the same seed and flags replays it bit for
+bit on any machine, however fast. The library behind it is ``g1_locomanip_env.training``.
 """
 
 from __future__ import annotations
@@ -93,6 +95,9 @@ def main(argv: list[str] | None = None) -> int:
                         help="env steps in all (default 1e6)")
     parser.add_argument("--time-limit-minutes", type=positive_float("--time-limit-minutes"),
                         default=d.time_limit_minutes, help="stop cleanly after this much wall time (default: none)")
+    parser.add_argument("--stop-at-step", type=positive_int("--stop-at-step"), default=d.stop_at_step, metavar="N",
+                        help="stop at env step N, where a time limit that ran out there stops: with a time-limited "
+                             "run's seed and the timesteps of its summary.json, replays it bit for bit")
     parser.add_argument("--n-envs", type=positive_int("--n-envs"), default=d.n_envs,
                         help="parallel envs, SubprocVecEnv if > 1 (default 2)")
     parser.add_argument("--seed", type=non_negative_int("--seed"), default=d.seed,
@@ -161,6 +166,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         config = TrainConfig(
             algo=args.algo, total_timesteps=args.total_timesteps, time_limit_minutes=args.time_limit_minutes,
+            stop_at_step=args.stop_at_step,
             n_envs=args.n_envs, seed=args.seed, out=args.out, start_method=args.start_method, n_steps=args.n_steps,
             batch_size=args.batch_size, n_epochs=args.n_epochs, learning_rate=args.learning_rate, gamma=args.gamma,
             gae_lambda=args.gae_lambda,

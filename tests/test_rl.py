@@ -247,6 +247,32 @@ def test_training_is_a_function_of_its_seed_and_step_count(tmp_path):
     assert not all(np.array_equal(a[k], c[k]) for k in a)
 
 
+def test_a_time_limited_run_is_replayed_bit_for_bit_by_its_step_count(tmp_path):
+    """``stop_at_step`` at the step count a time-limited run reached gives that run's weights and observation
+    statistics bit for bit (the outside check of a README result: its summary's seed and timesteps)."""
+    from stable_baselines3 import PPO
+
+    def run(name: str, **limit):
+        summary = train(TrainConfig(n_envs=1, n_steps=16, batch_size=16, seed=3, critic_warmup_steps=0,
+                                    learning_rate=1e-3, eval_episodes=0, checkpoint_freq=0, verbose=0,
+                                    out=tmp_path / name, **limit))
+        params = PPO.load(tmp_path / name / "model.zip", device="cpu").policy.state_dict()
+        with open(tmp_path / name / "vecnormalize.pkl", "rb") as f:
+            rms = pickle.load(f).obs_rms
+        return summary, {k: v.numpy() for k, v in params.items()}, rms
+
+    timed, w_timed, rms_timed = run("timed", time_limit_minutes=0.15)
+    assert timed["stopped_by"] == "time_limit" and timed["timesteps"] > 16  # past the first update
+    replay, w_replay, rms_replay = run("replay", stop_at_step=timed["timesteps"])
+    assert replay["stopped_by"] == "stop_at_step" and replay["timesteps"] == timed["timesteps"]
+    assert replay["stop_at_step"] == timed["timesteps"]
+    assert all(np.array_equal(w_timed[k], w_replay[k]) for k in w_timed)
+    assert np.array_equal(rms_timed.mean, rms_replay.mean) and np.array_equal(rms_timed.var, rms_replay.var)
+    assert rms_timed.count == rms_replay.count
+    with pytest.raises(ValueError, match="--stop-at-step"):
+        TrainConfig(stop_at_step=0)
+
+
 def test_train_stops_at_the_time_limit_and_saves(tmp_path):
     out = tmp_path / "run"
     summary = train(TrainConfig(time_limit_minutes=0.0001, n_envs=1, n_steps=16, batch_size=16, eval_episodes=0,

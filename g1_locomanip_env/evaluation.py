@@ -221,7 +221,7 @@ def summarize(label: str, spec: PolicySpec, episodes: list[dict[str, Any]]) -> d
         "per_episode": episodes,
     }
     if spec.kind == "model":
-        block.update(model_path=spec.path, algo=spec.algo, vecnormalize=spec.vecnormalize)
+        block.update(model_path=spec.path, algo=spec.algo, vecnormalize=spec.vecnormalize, stochastic=spec.stochastic)
     return block
 
 
@@ -375,8 +375,9 @@ def plot_success(blocks: list[dict[str, Any]], path: Path, title: str) -> None:
     hi = [100 * b["success_ci95"][1] - r for r, b in zip(rates, blocks, strict=True)]
     fig, ax = plt.subplots(figsize=(1.6 + 1.4 * len(blocks), 3.6))
     ax.bar(range(len(blocks)), rates, yerr=[lo, hi], capsize=6, color="tab:blue", alpha=0.8)
-    ax.set_xticks(range(len(blocks)), [Path(b["policy"]).parent.name if b["kind"] == "model" else b["policy"]
-                                       for b in blocks])
+    names = [Path(b["model_path"]).parent.name + (" (stochastic)" if b.get("stochastic") else "")
+             if b["kind"] == "model" else b["policy"] for b in blocks]
+    ax.set_xticks(range(len(blocks)), names)
     for i, b in enumerate(blocks):
         ax.text(i, 2, f"{b['successes']}/{b['episodes']}", ha="center", color="white")
     ax.set_ylim(0, 100)

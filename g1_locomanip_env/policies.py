@@ -14,8 +14,9 @@
   noise of ``std``);
 * ``model``: a stable-baselines3 model saved by ``scripts/train_residual.py`` (``model.zip``, a checkpoint
   ``*_N_steps.zip``, or the run directory holding ``model.zip``), PPO or SAC (:func:`detect_algo` reads it from
-  the zip), acting deterministically on observations normalised by the ``VecNormalize`` statistics saved next to
-  it (:func:`vecnormalize_for`), as in training;
+  the zip), acting deterministically (the mean of its action distribution; ``stochastic``: a sample of it, as in
+  training) on observations normalised by the ``VecNormalize`` statistics saved next to it
+  (:func:`vecnormalize_for`), as in training;
 * ``rllib``: an RLlib checkpoint (:mod:`g1_locomanip_env.rllib`);
 * ``bc``: a behaviour-cloned task-mode policy, ``bc_policy.pt`` written by ``scripts/train_bc.py`` (or the
   directory holding it; :mod:`g1_locomanip_env.bc`).
@@ -88,6 +89,9 @@ class PolicySpec:
     vecnormalize: str | None = None
     #: a stress policy's parameters (:data:`STRESS_POLICIES`), as ``(name, value)`` pairs; missing ones: defaults
     params: tuple[tuple[str, float], ...] = ()
+    #: a model acts by sampling its action distribution (seeded by the episode's seed; gSDE's noise drawn anew every
+    #: ``sde_sample_freq`` steps of the episode, as in training) instead of acting at its mean
+    stochastic: bool = False
 
     def __post_init__(self) -> None:
         if self.kind not in _KINDS:
@@ -103,6 +107,8 @@ class PolicySpec:
             raise ValueError(f"ou needs theta > 0 and sigma >= 0, got {p['theta']}, {p['sigma']}")
         if self.kind == "noise" and not p["std"] >= 0:
             raise ValueError(f"noise std must be >= 0, got {p['std']}")
+        if self.stochastic and self.kind != "model":
+            raise ValueError(f"stochastic is for a stable-baselines3 model; a {self.kind!r} policy acts as it is")
         if self.kind == "model":
             if self.path is None or self.algo not in ALGOS:
                 raise ValueError(f"a model PolicySpec needs a path and an algo in {list(ALGOS)}, got path "
@@ -122,7 +128,8 @@ class PolicySpec:
     @property
     def label(self) -> str:
         """A name for tables: the kind, with the parameters given."""
-        return self.kind + "".join(f" {name}={value:g}" for name, value in self.params)
+        return self.kind + "".join(f" {name}={value:g}" for name, value in self.params) + (
+            " (stochastic)" if self.stochastic else "")
 
 
 # ---------------------------------------------------------------------------------------------------- the policies
@@ -208,19 +215,36 @@ class _NoisyExpert:
 
 
 class _Model:
-    """A stable-baselines3 model, deterministic, on normalised observations (``VecNormalize``, frozen)."""
+    """A stable-baselines3 model on normalised observations (``VecNormalize``, frozen): at the mean of its action
+    distribution, or (``spec.stochastic``) sampling it from torch's generator seeded by the episode's seed, with
+    gSDE's noise drawn at the episode's start and every ``sde_sample_freq`` steps (as in training); clipped to the
+    action box either way."""
 
     def __init__(self, spec: PolicySpec) -> None:
         self.model = load_model(spec.path, spec.algo)
         self.vn = load_vecnormalize(spec.vecnormalize)
+        self.stochastic = spec.stochastic
+        sde = getattr(self.model, "use_sde", False)
+        self._sde_every = int(getattr(self.model, "sde_sample_freq", -1)) if sde else -1
+        self._sde = sde
+        self._steps = 0
 
     def reset(self, env: gym.Env, seed: int) -> None:
-        pass
+        self._steps = 0
+        if self.stochastic:
+            import torch
+
+            torch.manual_seed(seed)
+            if self._sde:
+                self.model.policy.reset_noise(1)
 
     def act(self, obs: NDArray[np.float32], info: dict[str, Any]) -> NDArray[np.float32]:
         if self.vn is not None:
             obs = self.vn.normalize_obs(obs)
-        action, _ = self.model.predict(obs, deterministic=True)
+        if self.stochastic and self._sde_every > 0 and self._steps > 0 and self._steps % self._sde_every == 0:
+            self.model.policy.reset_noise(1)
+        self._steps += 1
+        action, _ = self.model.predict(obs, deterministic=not self.stochastic)
         return np.asarray(action, dtype=np.float32)
 
 
@@ -345,9 +369,10 @@ def load_vecnormalize(path: str | Path | None) -> Any:
     return vn
 
 
-def model_spec(path: str, action_mode: str, algo: str = "auto") -> PolicySpec:
+def model_spec(path: str, action_mode: str, algo: str = "auto", stochastic: bool = False) -> PolicySpec:
     """The :class:`PolicySpec` of the model zip ``path``, checked: it loads (``algo`` ``"auto"``: read from the
-    zip) and acts in ``action_mode``'s action space from the env's observations. ``ValueError`` otherwise."""
+    zip) and acts in ``action_mode``'s action space from the env's observations (``stochastic``: sampling its
+    action distribution, :class:`PolicySpec`). ``ValueError`` otherwise."""
     if action_mode not in _ACTION_SIZE:
         raise ValueError(f"action_mode must be one of {list(_ACTION_SIZE)}, got {action_mode!r}")
     try:
@@ -361,7 +386,7 @@ def model_spec(path: str, action_mode: str, algo: str = "auto") -> PolicySpec:
                          f"the env in {action_mode!r} mode needs ({expected},) from ({_OBS_SIZE},) "
                          "(see --action-mode)")
     vn = vecnormalize_for(path)
-    return PolicySpec(kind="model", path=path, algo=algo, vecnormalize=str(vn) if vn else None)
+    return PolicySpec(kind="model", path=path, algo=algo, vecnormalize=str(vn) if vn else None, stochastic=stochastic)
 
 
 def rllib_spec(path: str, action_mode: str) -> PolicySpec:

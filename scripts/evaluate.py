@@ -12,7 +12,9 @@ Policies: ``expert`` (the scripted expert, ``ScriptedExpert``; in residual mode 
 zero action), ``random`` (uniform actions in [-1, 1], seeded by the episode's seed) or the path of a
 stable-baselines3 model saved by ``scripts/train_residual.py`` (``model.zip``, a checkpoint ``*_N_steps.zip``, or
 the run directory holding ``model.zip``; PPO or SAC, read from the zip unless ``--algo`` says; deterministic
-actions). A model's observation normalisation is the ``VecNormalize`` statistics saved next to it
+actions, the mean of its action distribution; ``--stochastic``: actions sampled from it as in training, seeded by the
+episode's seed, with gSDE's noise drawn every ``sde_sample_freq`` steps, named ``MODEL (stochastic)`` in the
+results). A model's observation normalisation is the ``VecNormalize`` statistics saved next to it
 (``vecnormalize.pkl``, or ``<prefix>_vecnormalize_N_steps.pkl`` for a checkpoint), applied as in training. Also an
 RLlib checkpoint (``scripts/train_rllib.py``) or a behaviour-cloned policy (``bc_policy.pt`` of
 ``scripts/train_bc.py``, or its directory; task mode).
@@ -89,6 +91,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--action-mode", choices=list(ACTION_MODES), default=d.action_mode, help="default residual")
     parser.add_argument("--algo", choices=("auto", *ALGOS), default="auto",
                         help="algorithm of model policies (default: read from the zip)")
+    parser.add_argument("--stochastic", action="store_true",
+                        help="stable-baselines3 models sample their action distribution (seeded by the episode's "
+                             "seed; as in training) instead of acting at its mean; named 'MODEL (stochastic)'")
     parser.add_argument("--max-steps", type=positive_int("--max-steps"), default=d.max_steps, metavar="N",
                         help="truncate episodes after N steps (default: the env's 3000-step time limit)")
     parser.add_argument("--workers", type=positive_int("--workers"), default=2,
@@ -128,10 +133,14 @@ def main(argv: list[str] | None = None) -> int:
                 specs[label] = rllib_spec(label, args.action_mode)
                 print(f"{label}: RLlib PPO checkpoint (its policy module, deterministic)")
                 continue
-            specs[label] = spec = model_spec(label, args.action_mode, args.algo)
+            spec = model_spec(label, args.action_mode, args.algo, stochastic=args.stochastic)
         except ValueError as exc:
             parser.error(f"--policy {label}: {exc}")
-        print(f"{label}: {spec.algo.upper()}, observation normalisation "
+        if args.stochastic:
+            label = f"{label} (stochastic)"
+        specs[label] = spec
+        print(f"{label}: {spec.algo.upper()}, {'sampled' if spec.stochastic else 'deterministic'} actions, "
+              "observation normalisation "
               f"{spec.vecnormalize or 'none (no VecNormalize statistics found)'}")
 
     seeds = [args.seed + i for i in range(args.episodes)]
@@ -142,7 +151,7 @@ def main(argv: list[str] | None = None) -> int:
                         on_episode=lambda label, e, done, total: echo(format_episode(label, e, done, total)))
     wall = time.perf_counter() - t0
 
-    blocks = [summarize(label, specs[label], episodes[label]) for label in labels]
+    blocks = [summarize(label, spec, episodes[label]) for label, spec in specs.items()]
     add_comparisons(blocks)
     print()
     print(format_table(blocks))

@@ -2,6 +2,7 @@
 scripts/evaluate.py), tiny: a PPO run of 128 steps in two SubprocVecEnv processes, evaluations of a few episodes
 cut at 5-40 steps."""
 
+import dataclasses
 import json
 import pickle
 import subprocess
@@ -80,7 +81,8 @@ def test_evaluate_a_trained_model_and_its_checkpoint(trained):
 @pytest.mark.slow  # ~5 s: the two worker processes import torch
 def test_model_episodes_do_not_depend_on_the_workers(trained):
     checkpoint = trained / "checkpoints" / "rl_model_64_steps.zip"
-    specs = {"model": policy_spec(str(trained)), "checkpoint": policy_spec(str(checkpoint))}
+    specs = {"model": policy_spec(str(trained)), "checkpoint": policy_spec(str(checkpoint)),
+             "stochastic": dataclasses.replace(policy_spec(str(trained)), stochastic=True)}
     in_workers = evaluate(specs, [3, 4], EvalConfig(max_steps=20), workers=2, progress=False)
     in_process = evaluate(specs, [3, 4], EvalConfig(max_steps=20), workers=1, progress=False)
     assert all(_no_wall(in_workers[label]) == _no_wall(in_process[label]) for label in specs)
@@ -137,6 +139,41 @@ def test_task_mode_expert_and_zero_differ():
     hand_expert, hand_zero = expert.observations[-1, 65:68], zero.observations[-1, 65:68]  # pelvis frame (m)
     assert np.linalg.norm(hand_expert - hand_zero) > 0.05
     assert runs["expert"].summary.episode_return != runs["zero"].summary.episode_return
+
+
+def test_a_stochastic_model_samples_its_distribution_seeded_by_the_episode(trained):
+    """``stochastic``: actions sampled as in training (gSDE's noise drawn at the episode's start and every
+    ``sde_sample_freq`` steps), the same for the same episode seed, in the action box, not the mean."""
+    spec = policy_spec(str(trained))
+    noisy = make_policy(dataclasses.replace(spec, stochastic=True))
+    mean = make_policy(spec)
+    env = make_env("residual", seeds="consecutive", max_episode_steps=8, monitor=False)()
+    obs, _ = env.reset(seed=3)
+
+    def actions(seed: int, n: int = 4) -> tuple[np.ndarray, list[np.ndarray]]:
+        noisy.reset(env, seed)
+        mats = []
+        out = []
+        for _ in range(n):
+            out.append(noisy.act(obs, {}))
+            mats.append(noisy.model.policy.action_dist.exploration_mat.detach().clone().numpy())
+        return np.array(out), mats
+
+    noisy._sde_every = 2  # redraw every two steps (the trained model's 100, shortened to see it)
+    a, mats = actions(5)
+    b, _ = actions(5)
+    c, _ = actions(6)
+    np.testing.assert_array_equal(a, b)
+    assert not np.array_equal(a, c)
+    assert np.array_equal(mats[0], mats[1]) and not np.array_equal(mats[1], mats[2])  # held, then redrawn
+    assert np.all(np.abs(a) <= 1.0)
+    mean.reset(env, 5)
+    assert not np.array_equal(a[0], mean.act(obs, {}))
+    assert noisy.model.policy.use_sde and spec.label == "model" and dataclasses.replace(
+        spec, stochastic=True).label == "model (stochastic)"
+    env.close()
+    with pytest.raises(ValueError, match="stochastic"):
+        PolicySpec(kind="zero", stochastic=True)
 
 
 def test_a_file_that_is_not_a_model_is_a_clear_error(tmp_path):

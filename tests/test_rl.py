@@ -298,8 +298,11 @@ def test_a_time_limited_run_is_replayed_bit_for_bit_by_its_step_count(tmp_path):
             rms = pickle.load(f).obs_rms
         return summary, {k: v.numpy() for k, v in params.items()}, rms
 
-    timed, w_timed, rms_timed = run("timed", time_limit_minutes=0.15)
-    assert timed["stopped_by"] == "time_limit" and timed["timesteps"] > 16  # past the first update
+    for minutes in (0.15, 0.5, 1.5):  # long enough to get past the first update, however busy the machine
+        timed, w_timed, rms_timed = run(f"timed_{minutes}", time_limit_minutes=minutes)
+        if timed["timesteps"] > 16:
+            break
+    assert timed["stopped_by"] == "time_limit" and timed["timesteps"] > 16
     replay, w_replay, rms_replay = run("replay", stop_at_step=timed["timesteps"])
     assert replay["stopped_by"] == "stop_at_step" and replay["timesteps"] == timed["timesteps"]
     assert replay["stop_at_step"] == timed["timesteps"]

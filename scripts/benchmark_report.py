@@ -38,7 +38,9 @@ def plot(results: list[dict], path: Path) -> None:
                    color="tab:gray" if b["policy"] == "expert" else "tab:blue")
             ax.text(x, 2, f"{b['successes']}/{b['episodes']}", ha="center", color="white", fontsize=8)
             ticks.append(x)
-            name = Path(b["policy"]).parent.name if b["kind"] in ("model", "bc", "rllib") else b["policy"]
+            name = Path(b.get("model_path") or b["policy"]).parent.name if b["kind"] in ("model", "bc", "rllib") \
+                else b["policy"]
+            name += "\nsampled" if b.get("stochastic") else ""
             note = "" if b["policy"] == REFERENCE_POLICY else scales_note(r).replace(", ", "\n")
             labels.append(f"{name}{note}\n{r.get('env_id', '').replace('G1LocoManip-', '')}")
             x += 1.0

@@ -35,6 +35,7 @@ __all__ = [
     "ALGOS",
     "DEFAULTS",
     "LEARN_ACTIONS",
+    "MEAN_GAINS",
     "SDE_FEATURE_NORM",
     "freeze_actions",
     "START_METHODS",
@@ -47,6 +48,9 @@ __all__ = [
 
 ALGOS = ("ppo", "sac")
 ACTION_HEADS = ("zero", "ortho")
+#: PPO's action mean gain per channel (``g1_locomanip_env.sb3_residual``): "unit" (stable-baselines3's ``MlpPolicy``)
+#: or "std" (each channel's gain its initial std over the largest, so its mean moves at its noise's scale)
+MEAN_GAINS = ("unit", "std")
 #: which residual channels PPO learns (RESIDUAL_ACTIONS indices)
 LEARN_ACTIONS: dict[str, tuple[int, ...]] = {"hand": (0, 1, 2), "all": tuple(range(9))}
 #: per algorithm, where they differ: what a field left at None means
@@ -110,6 +114,9 @@ class TrainConfig:
     #: walking ones stay exactly the expert's, so that PPO's trust region is spent where the perturbed tasks are lost)
     learn_actions: str | None = None
     action_head: str = "zero"
+    #: PPO: the action mean's fixed gain per channel (:data:`MEAN_GAINS`): "std" spends the trust region evenly
+    #: over channels whose noise differs 7x (``g1_locomanip_env.sb3_residual``)
+    mean_gain: str = "unit"
     target_kl: float = 0.15
     ent_coef: float | str | None = None
     net_arch: tuple[int, ...] = (64, 64)
@@ -134,6 +141,11 @@ class TrainConfig:
             raise _bad("algo", f"one of {list(ALGOS)}", self.algo)
         if self.action_head not in ACTION_HEADS:
             raise _bad("action_head", f"one of {list(ACTION_HEADS)}", self.action_head)
+        if self.mean_gain not in MEAN_GAINS:
+            raise _bad("mean_gain", f"one of {list(MEAN_GAINS)}", self.mean_gain)
+        if self.mean_gain != "unit" and self.algo != "ppo":
+            raise ValueError(f"--mean-gain {self.mean_gain} is implemented for ppo only; pass --mean-gain unit with "
+                             f"--algo {self.algo}")
         if self.start_method not in START_METHODS:
             raise _bad("start_method", f"one of {list(START_METHODS)}", self.start_method)
         for name, low in (("total_timesteps", 1), ("n_envs", 1), ("n_steps", 1), ("n_epochs", 1),
@@ -370,6 +382,12 @@ def plot_curve(curve: list[dict[str, Any]], evaluations: list[dict[str, Any]], p
 SDE_FEATURE_NORM = 5.0
 
 
+def initial_log_std(config: TrainConfig, n_actions: int) -> list[float]:
+    """Each action's initial log std: ``log_std_init``, the hand's three ``hand_log_std_init`` (if set)."""
+    hand = config.hand_log_std_init if config.hand_log_std_init is not None else config.log_std_init
+    return [hand if i < 3 else config.log_std_init for i in range(n_actions)]
+
+
 def init_action_head(model: Any, algo: str, log_std_init: float, head: str,
                      hand_log_std_init: float | None = None) -> None:
     """The initial residual near zero (``scripts/train_residual.py``'s docstring): ``head`` ``"zero"`` zeroes the
@@ -483,7 +501,13 @@ def train(config: TrainConfig, *, started_at: float | None = None) -> dict[str, 
                      use_sde=c.use_sde, sde_sample_freq=c.sde_sample_freq if c.use_sde else -1,
                      policy_kwargs=dict(net_arch=dict(pi=net, vf=net), log_std_init=c.log_std_init,
                                         ortho_init=True, activation_fn=torch.nn.Tanh))
-        model = PPO("MlpPolicy", venv, seed=c.seed, device="cpu", verbose=c.verbose, **hyper)
+        policy: Any = "MlpPolicy"
+        if c.mean_gain == "std":
+            from g1_locomanip_env.sb3_residual import ResidualActorCriticPolicy, gains_from_log_std
+
+            policy = ResidualActorCriticPolicy
+            hyper["policy_kwargs"]["action_gain"] = gains_from_log_std(initial_log_std(c, venv.action_space.shape[0]))
+        model = PPO(policy, venv, seed=c.seed, device="cpu", verbose=c.verbose, **hyper)
     else:
         act_dim = venv.action_space.shape[0]
         # the entropy of the initial Gaussian (the tanh squash is ~identity near zero)
@@ -559,7 +583,8 @@ def train(config: TrainConfig, *, started_at: float | None = None) -> dict[str, 
         "hyperparameters": {k: v for k, v in hyper.items() if k != "policy_kwargs"}
         | {"net_arch": net, "log_std_init": c.log_std_init, "hand_log_std_init": c.hand_log_std_init,
            "sde_feature_norm": SDE_FEATURE_NORM if c.use_sde else None, "learn_actions": c.learn_actions,
-           "action_head": c.action_head,
+           "action_head": c.action_head, "mean_gain": c.mean_gain,
+           "action_gain": hyper.get("policy_kwargs", {}).get("action_gain"),
            "critic_warmup_steps": c.critic_warmup_steps},
         "actor_released_at": warmup.released_at,
         "perturbation": perturbation_dict(perturbation),

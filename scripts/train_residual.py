@@ -27,7 +27,14 @@ CoM and walking residuals stay exactly zero), since PPO's trust region (``--targ
 them: their std is 7x smaller, so the same shift of their mean costs 50x the KL, and with all nine learned every
 update stopped at the KL limit after one or two epochs while the lift's mean residual moved +0.04 in 180k steps.
 With the hand alone the updates ran 3-6 epochs and the hand's means moved 5x as far in 50k steps, but not up in
-the lift (-1 cm in the reach instead), and the rollout success fell from 0.78 to 0.55: not the default. For the
+the lift (-1 cm in the reach instead), and the rollout success fell from 0.78 to 0.55: not the default.
+``--mean-gain std`` keeps all nine and gives the action mean a fixed gain per channel, its initial std over the
+hand's (1 on the hand, 0.135 on the six others; ``g1_locomanip_env.sb3_residual``): Adam moves every weight at about
+its learning rate, so without it every channel's mean moves at the same rate in action units, 7x faster than the
+small channels' noise; with it every mean moves at its own noise's scale and the KL is spent evenly. The same policy
+at the start (a zero mean, the same noise), another parametrisation for the optimiser. Measured on the heavy task,
+seed 0 (the README): the KL limit stopped 41 of 146 updates early against all of them without it, and the mean
+policy after 200k steps succeeded in 94 of 100 held-out scenes against 58 without it after 186k. For the
 first ``--critic-warmup-steps`` (16,384: eight rollouts) the actor is frozen and only the critic learns, so the
 first policy updates follow advantages of a critic trained on the expert's own returns (Silver et al.'s burn-in).
 Observations and rewards are normalised (``VecNormalize``). PPO: 1024 steps per env and rollout (two envs: about
@@ -80,6 +87,7 @@ from g1_locomanip_env.training import (  # noqa: E402
     ACTION_HEADS,
     ALGOS,
     LEARN_ACTIONS,
+    MEAN_GAINS,
     START_METHODS,
     TrainConfig,
     train,
@@ -135,6 +143,10 @@ def main(argv: list[str] | None = None) -> int:
     hp.add_argument("--action-head", choices=ACTION_HEADS, default=d.action_head,
                     help="initial action mean layer: zero (the initial deterministic policy is the expert exactly; "
                          "default) or stable-baselines3's orthogonal init with gain 0.01")
+    hp.add_argument("--mean-gain", choices=MEAN_GAINS, default=d.mean_gain,
+                    help="PPO: the action mean's fixed gain per channel: unit (default) or std (each channel's "
+                         "initial std over the largest: its mean moves at its noise's scale, so the trust region is "
+                         "spent evenly over the channels)")
     hp.add_argument("--target-kl", type=non_negative_float("--target-kl"), default=d.target_kl,
                     help="PPO: stop a rollout's epochs past 1.5 x this KL (default 0.15; 0: no limit)")
     hp.add_argument("--ent-coef", default=d.ent_coef,
@@ -172,7 +184,7 @@ def main(argv: list[str] | None = None) -> int:
             gae_lambda=args.gae_lambda,
             log_std_init=args.log_std_init, hand_log_std_init=args.hand_log_std_init, use_sde=args.use_sde,
             sde_sample_freq=args.sde_sample_freq, learn_actions=args.learn_actions,
-            action_head=args.action_head, target_kl=args.target_kl,
+            action_head=args.action_head, mean_gain=args.mean_gain, target_kl=args.target_kl,
             ent_coef=args.ent_coef, net_arch=tuple(args.net_arch), buffer_size=args.buffer_size,
             critic_warmup_steps=args.critic_warmup_steps,
             eval_freq=args.eval_freq, eval_episodes=args.eval_episodes, eval_seed=args.eval_seed,

@@ -211,6 +211,8 @@ def test_evaluate_script_json_and_table(tmp_path):
     ({"sde_sample_freq": 0}, "--sde-sample-freq (sde_sample_freq) must be an integer >= 1"),
     ({"learn_actions": "arms"}, "--learn-actions (learn_actions) must be one of"),
     ({"algo": "sac", "learn_actions": "hand"}, "--learn-actions hand is implemented for ppo only"),
+    ({"mean_gain": "half"}, "--mean-gain (mean_gain) must be one of"),
+    ({"algo": "sac", "mean_gain": "std"}, "--mean-gain std is implemented for ppo only"),
 ])
 def test_a_bad_training_config_is_a_clear_error(overrides, message, tmp_path):
     with pytest.raises(ValueError, match=message.replace("(", r"\(").replace(")", r"\)")):
@@ -358,3 +360,76 @@ def test_sac_trains_and_evaluates(tmp_path):
                         workers=1, progress=False)
     block = summarize("sac", spec, episodes["sac"])
     assert block["algo"] == "sac" and block["mean_episode_length"] == 5
+
+
+def test_the_mean_gain_is_a_fixed_per_channel_scale_of_the_action_mean(tmp_path):
+    """``ResidualActorCriticPolicy``: gains of 1 are stable-baselines3's policy bit for bit (the same initial weights
+    and outputs); gains g give g times the same weights' mean and the same noise; ``PPO.load`` rebuilds it."""
+    import torch
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.policies import ActorCriticPolicy
+
+    from g1_locomanip_env.sb3_residual import ResidualActorCriticPolicy, gains_from_log_std
+
+    obs_space = gym.spaces.Box(-np.inf, np.inf, (5,), np.float32)
+    act_space = gym.spaces.Box(-1.0, 1.0, (3,), np.float32)
+    kwargs = dict(net_arch=[8], use_sde=True, log_std_init=-1.0, lr_schedule=lambda _: 1e-3)
+
+    def build(cls, **extra):
+        torch.manual_seed(4)
+        return cls(obs_space, act_space, **kwargs, **extra)
+
+    plain, unit = build(ActorCriticPolicy), build(ResidualActorCriticPolicy, action_gain=[1.0, 1.0, 1.0])
+    gain = gains_from_log_std([-2.0, -2.0, -4.0])
+    assert gain == [1.0, 1.0, np.exp(-2.0)]
+    gained = build(ResidualActorCriticPolicy, action_gain=gain)
+    assert [n for n, _ in plain.named_parameters()] == [n for n, _ in unit.named_parameters()]
+    for a, b in zip(plain.parameters(), gained.parameters(), strict=True):
+        assert torch.equal(a, b)  # the same initial weights (the gain is a buffer, not a parameter)
+    obs = torch.as_tensor(np.random.default_rng(0).normal(size=(6, 5)), dtype=torch.float32)
+    with torch.no_grad():
+        d_plain, d_unit, d_gained = (p.get_distribution(obs).distribution for p in (plain, unit, gained))
+    assert torch.equal(d_plain.mean, d_unit.mean) and torch.equal(d_plain.stddev, d_unit.stddev)
+    assert torch.equal(d_gained.mean, d_plain.mean * torch.tensor(gain, dtype=torch.float32))
+    assert torch.equal(d_gained.stddev, d_plain.stddev)
+    # the optimiser holds the parameters the policy uses
+    assert {id(p) for g in gained.optimizer.param_groups for p in g["params"]} == {id(p) for p in gained.parameters()}
+    for bad in ([1.0, 0.0, 1.0], [1.0, float("nan"), 1.0]):
+        with pytest.raises(ValueError, match="action_gain must be finite and > 0"):
+            build(ResidualActorCriticPolicy, action_gain=bad)
+    with pytest.raises(ValueError, match=r"one entry per action \(3\), got 2"):
+        build(ResidualActorCriticPolicy, action_gain=[1.0, 1.0])
+    model = PPO(ResidualActorCriticPolicy, gym.make("Pendulum-v1"), seed=0, use_sde=True, device="cpu",
+                policy_kwargs=dict(net_arch=[8], action_gain=[0.5]))
+    model.save(tmp_path / "m.zip")
+    loaded = PPO.load(tmp_path / "m.zip", device="cpu")
+    assert isinstance(loaded.policy, ResidualActorCriticPolicy) and loaded.policy.action_gain == [0.5]
+    assert torch.equal(loaded.policy.action_net.gain, torch.tensor([0.5]))
+    o = np.zeros((2, 3), np.float32) + 0.3
+    assert np.array_equal(loaded.predict(o, deterministic=True)[0], model.predict(o, deterministic=True)[0])
+
+
+def test_training_with_the_std_mean_gain_starts_as_the_expert(tmp_path):
+    """``mean_gain="std"``: the hand's three channels at gain 1, the six others at their std over the hand's; the
+    model loads with it, its first actions are exactly zero, and the summary records it."""
+    from stable_baselines3 import PPO
+
+    from g1_locomanip_env.sb3_residual import ResidualActorCriticPolicy
+
+    out = tmp_path / "run"
+    summary = train(TrainConfig(total_timesteps=32, n_steps=16, batch_size=16, n_envs=1, eval_episodes=0,
+                                checkpoint_freq=0, verbose=0, mean_gain="std", out=out))
+    gain = [1.0] * 3 + [float(np.exp(-2.0))] * 6
+    assert summary["hyperparameters"]["mean_gain"] == "std"
+    assert np.allclose(summary["hyperparameters"]["action_gain"], gain, rtol=1e-12, atol=0)
+    model = PPO.load(out / "model.zip", device="cpu")
+    assert isinstance(model.policy, ResidualActorCriticPolicy)
+    assert np.allclose(model.policy.action_gain, gain, rtol=1e-12, atol=0)
+    policy = make_policy(policy_spec(str(out)))
+    env = make_env("residual", seeds="consecutive", max_episode_steps=3, monitor=False)()
+    obs, _ = env.reset(seed=3)
+    for _ in range(3):
+        action = policy.act(obs, {})
+        assert action.shape == (9,) and not action.any()
+        obs, *_ = env.step(action)
+    env.close()

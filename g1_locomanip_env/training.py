@@ -56,9 +56,9 @@ LEARN_ACTIONS: dict[str, tuple[int, ...]] = {"hand": (0, 1, 2), "all": tuple(ran
 #: per algorithm, where they differ: what a field left at None means
 DEFAULTS: dict[str, dict[str, Any]] = {
     "ppo": {"batch_size": 256, "learning_rate": 2e-4, "ent_coef": "0.0", "use_sde": True,
-            "learn_actions": "all"},
+            "learn_actions": "all", "mean_gain": "std"},
     "sac": {"batch_size": 256, "learning_rate": 3e-4, "ent_coef": "auto_0.01", "use_sde": False,
-            "learn_actions": "all"},
+            "learn_actions": "all", "mean_gain": "unit"},
 }
 
 
@@ -114,9 +114,9 @@ class TrainConfig:
     #: walking ones stay exactly the expert's, so that PPO's trust region is spent where the perturbed tasks are lost)
     learn_actions: str | None = None
     action_head: str = "zero"
-    #: PPO: the action mean's fixed gain per channel (:data:`MEAN_GAINS`): "std" spends the trust region evenly
-    #: over channels whose noise differs 7x (``g1_locomanip_env.sb3_residual``)
-    mean_gain: str = "unit"
+    #: PPO: the action mean's fixed gain per channel (:data:`MEAN_GAINS`; None: PPO "std", SAC "unit"): "std"
+    #: spends the trust region evenly over channels whose noise differs 7x (``g1_locomanip_env.sb3_residual``)
+    mean_gain: str | None = None
     target_kl: float = 0.15
     ent_coef: float | str | None = None
     net_arch: tuple[int, ...] = (64, 64)
@@ -141,9 +141,9 @@ class TrainConfig:
             raise _bad("algo", f"one of {list(ALGOS)}", self.algo)
         if self.action_head not in ACTION_HEADS:
             raise _bad("action_head", f"one of {list(ACTION_HEADS)}", self.action_head)
-        if self.mean_gain not in MEAN_GAINS:
+        if self.mean_gain is not None and self.mean_gain not in MEAN_GAINS:
             raise _bad("mean_gain", f"one of {list(MEAN_GAINS)}", self.mean_gain)
-        if self.mean_gain != "unit" and self.algo != "ppo":
+        if self.mean_gain not in (None, "unit") and self.algo != "ppo":
             raise ValueError(f"--mean-gain {self.mean_gain} is implemented for ppo only; pass --mean-gain unit with "
                              f"--algo {self.algo}")
         if self.start_method not in START_METHODS:
@@ -228,6 +228,7 @@ class TrainConfig:
             ent_coef=self._ent_coef(),
             use_sde=self.use_sde if self.use_sde is not None else d["use_sde"],
             learn_actions=self.learn_actions if self.learn_actions is not None else d["learn_actions"],
+            mean_gain=self.mean_gain if self.mean_gain is not None else d["mean_gain"],
         )
 
 

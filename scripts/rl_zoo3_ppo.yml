@@ -7,7 +7,8 @@
 # rl_zoo3 is not a dependency of the project: pip install rl_zoo3 (it takes the installed stable-baselines3).
 # What train_residual.py does and this file cannot: a zero-initialised last layer of the action mean (here the
 # policy starts near the expert through log_std_init only; with gSDE that is the noise weights' log-std, -4 - ln 5:
-# training.SDE_FEATURE_NORM), the hand channels' own initial std, the critic
+# training.SDE_FEATURE_NORM), the hand channels' own initial std, the action mean's gain per channel
+# (train_residual.py --mean-gain std: g1_locomanip_env.sb3_residual; this file's MlpPolicy is --mean-gain unit), the critic
 # warm-up (the actor frozen for the first 16,384 steps), random scene seeds per episode (here the env's default
 # reset seeds), a wall-clock limit, the seeded evaluation callback and the training curve.
 G1LocoManip-v0:

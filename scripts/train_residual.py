@@ -28,13 +28,15 @@ them: their std is 7x smaller, so the same shift of their mean costs 50x the KL,
 update stopped at the KL limit after one or two epochs while the lift's mean residual moved +0.04 in 180k steps.
 With the hand alone the updates ran 3-6 epochs and the hand's means moved 5x as far in 50k steps, but not up in
 the lift (-1 cm in the reach instead), and the rollout success fell from 0.78 to 0.55: not the default.
-``--mean-gain std`` keeps all nine and gives the action mean a fixed gain per channel, its initial std over the
-hand's (1 on the hand, 0.135 on the six others; ``g1_locomanip_env.sb3_residual``): Adam moves every weight at about
-its learning rate, so without it every channel's mean moves at the same rate in action units, 7x faster than the
-small channels' noise; with it every mean moves at its own noise's scale and the KL is spent evenly. The same policy
-at the start (a zero mean, the same noise), another parametrisation for the optimiser. Measured on the heavy task,
-seed 0 (the README): the KL limit stopped 41 of 146 updates early against all of them without it, and the mean
-policy after 200k steps succeeded in 94 of 100 held-out scenes against 58 without it after 186k. For the
+The action mean has a fixed gain per channel (``--mean-gain std``, the default), its initial std over the hand's
+(1 on the hand, 0.135 on the six others; ``g1_locomanip_env.sb3_residual``): Adam moves every weight at about its
+learning rate, so with a gain of 1 (``--mean-gain unit``, stable-baselines3's ``MlpPolicy``, the recipe before) every
+channel's mean moves at the same rate in action units, 7x faster than the small channels' noise; with the gain every
+mean moves at its own noise's scale and the KL is spent evenly. The same policy at the start (a zero mean, the same
+noise), another parametrisation for the optimiser. Measured on the heavy task (the README): the KL limit stopped 41
+of 146 updates early (seed 0) against all of them with a gain of 1; the mean policy after 200k steps succeeded in 94
+of 100 held-out scenes against 58 with a gain of 1 after 186k (seed 0), and after 30 minutes in 74 and 96 (seeds 0
+and 1) against 58, 55 and 37 (seeds 0-2). For the
 first ``--critic-warmup-steps`` (16,384: eight rollouts) the actor is frozen and only the critic learns, so the
 first policy updates follow advantages of a critic trained on the expert's own returns (Silver et al.'s burn-in).
 Observations and rewards are normalised (``VecNormalize``). PPO: 1024 steps per env and rollout (two envs: about
@@ -144,9 +146,9 @@ def main(argv: list[str] | None = None) -> int:
                     help="initial action mean layer: zero (the initial deterministic policy is the expert exactly; "
                          "default) or stable-baselines3's orthogonal init with gain 0.01")
     hp.add_argument("--mean-gain", choices=MEAN_GAINS, default=d.mean_gain,
-                    help="PPO: the action mean's fixed gain per channel: unit (default) or std (each channel's "
-                         "initial std over the largest: its mean moves at its noise's scale, so the trust region is "
-                         "spent evenly over the channels)")
+                    help="the action mean's fixed gain per channel: std (PPO's default: each channel's initial std "
+                         "over the largest, so its mean moves at its noise's scale and the trust region is spent "
+                         "evenly over the channels) or unit (stable-baselines3's MlpPolicy; SAC's default and only)")
     hp.add_argument("--target-kl", type=non_negative_float("--target-kl"), default=d.target_kl,
                     help="PPO: stop a rollout's epochs past 1.5 x this KL (default 0.15; 0: no limit)")
     hp.add_argument("--ent-coef", default=d.ent_coef,

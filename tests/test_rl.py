@@ -47,6 +47,7 @@ def test_train_writes_model_statistics_checkpoints_and_summary(trained):
     summary = json.loads((trained / "summary.json").read_text())
     assert summary["algo"] == "ppo" and summary["timesteps"] == 128 and summary["stopped_by"] == "total_timesteps"
     assert summary["wall_time_s"] > 0 and summary["hyperparameters"]["log_std_init"] == -4.0
+    assert summary["hyperparameters"]["mean_gain"] == "std"  # PPO's default (g1_locomanip_env.sb3_residual)
     assert summary["hyperparameters"]["learning_rate"] == 2e-4 and summary["hyperparameters"]["ent_coef"] == 0.0
     assert [e["timesteps"] for e in summary["evaluations"]] == [64, 128]
     final = summary["final_eval"]
@@ -256,11 +257,13 @@ def test_the_policy_starts_as_the_expert_and_the_actor_waits_for_the_critic(trai
 def test_the_actor_moves_once_the_warmup_is_over(tmp_path):
     summary = train(TrainConfig(total_timesteps=64, n_steps=16, batch_size=16, n_envs=1, critic_warmup_steps=32,
                                 learning_rate=1e-3, eval_episodes=0, checkpoint_freq=0, verbose=0,
-                                learn_actions="hand", out=tmp_path / "run"))
+                                learn_actions="hand", mean_gain="unit", out=tmp_path / "run"))
     from stable_baselines3 import PPO
+    from stable_baselines3.common.policies import ActorCriticPolicy
 
     assert summary["actor_released_at"] == 32
     model = PPO.load(tmp_path / "run" / "model.zip", device="cpu")
+    assert type(model.policy) is ActorCriticPolicy and summary["hyperparameters"]["action_gain"] is None
     weight, bias = model.policy.action_net.weight.detach().numpy(), model.policy.action_net.bias.detach().numpy()
     assert weight[:3].any()  # the hand's mean rows updated after the release
     # the CoM and walking channels are not learned (--learn-actions hand): their residual stays exactly zero

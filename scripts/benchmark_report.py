@@ -38,7 +38,7 @@ def plot(results: list[dict], path: Path) -> None:
                    color="tab:gray" if b["policy"] == "expert" else "tab:blue")
             ax.text(x, 2, f"{b['successes']}/{b['episodes']}", ha="center", color="white", fontsize=8)
             ticks.append(x)
-            name = Path(b.get("model_path") or b["policy"]).parent.name if b["kind"] in ("model", "bc", "rllib") \
+            name = _run_name(Path(b.get("model_path") or b["policy"])) if b["kind"] in ("model", "bc", "rllib") \
                 else b["policy"]
             name += "\nsampled" if b.get("stochastic") else ""
             note = "" if b["policy"] == REFERENCE_POLICY else scales_note(r).replace(", ", "\n")
@@ -52,6 +52,15 @@ def plot(results: list[dict], path: Path) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=120)
     plt.close(fig)
+
+
+def _run_name(path: Path) -> str:
+    """A trained policy's name in the plot: its run directory; a checkpoint's (``RUN/checkpoints/rl_model_N_steps.zip``)
+    that and its step count."""
+    if path.parent.name == "checkpoints":
+        steps = path.stem.removeprefix("rl_model_").removesuffix("_steps")
+        return f"{path.parent.parent.name}\nat {int(steps):,} steps" if steps.isdigit() else path.parent.parent.name
+    return path.parent.name
 
 
 def main(argv: list[str] | None = None) -> int:

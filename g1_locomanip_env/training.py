@@ -386,7 +386,7 @@ SDE_FEATURE_NORM = 5.0
 def initial_log_std(config: TrainConfig, n_actions: int) -> list[float]:
     """Each action's initial log std: ``log_std_init``, the hand's three ``hand_log_std_init`` (if set)."""
     hand = config.hand_log_std_init if config.hand_log_std_init is not None else config.log_std_init
-    return [hand if i < 3 else config.log_std_init for i in range(n_actions)]
+    return [hand if i in LEARN_ACTIONS["hand"] else config.log_std_init for i in range(n_actions)]
 
 
 def init_action_head(model: Any, algo: str, log_std_init: float, head: str,
@@ -399,7 +399,7 @@ def init_action_head(model: Any, algo: str, log_std_init: float, head: str,
     import torch
 
     zero = head == "zero"
-    hand = slice(0, 3)  # RESIDUAL_ACTIONS: hand_dx, hand_dy, hand_dz first
+    hand = list(LEARN_ACTIONS["hand"])  # RESIDUAL_ACTIONS: hand_dx, hand_dy, hand_dz first
     with torch.no_grad():
         if algo == "ppo":
             action_net = model.policy.action_net
